@@ -1,0 +1,276 @@
+# SPDX-License-Identifier: GPL-2.0-or-later
+"""Processing algorithm aht:hierarchicaltin: a DEM raster in, a multi-level TIN GeoPackage out.
+
+It only translates: Processing parameters into core arguments, core progress and
+cancellation into Processing feedback, core errors into QgsProcessingException.
+"""
+from pathlib import Path
+
+from qgis.core import (
+    QgsProcessingAlgorithm,
+    QgsProcessingContext,
+    QgsProcessingException,
+    QgsProcessingOutputNumber,
+    QgsProcessingParameterBand,
+    QgsProcessingParameterEnum,
+    QgsProcessingParameterFileDestination,
+    QgsProcessingParameterNumber,
+    QgsProcessingParameterRasterLayer,
+    QgsProcessingParameterString,
+    QgsProcessingUtils,
+    QgsProviderRegistry,
+)
+from qgis.PyQt.QtCore import QCoreApplication
+from qgis.PyQt.QtGui import QIcon
+
+from .compat import ADVANCED, DOUBLE, INTEGER
+from .core import Cancelled, InputError, build_hierarchy, read_dem, write_geopackage
+from .core.geopackage import check_output_path
+from .core.options import parse_tolerances
+from .layer_styling import style_loaded_layer
+from .resource_paths import ICON, LEVEL_STYLE, POINTS_STYLE
+
+# Share of the progress bar for each stage; triangulation dominates the run time.
+READ_END, BUILD_END = 5.0, 90.0
+
+
+class HierarchicalTin(QgsProcessingAlgorithm):
+    INPUT = "INPUT"
+    BAND = "BAND"
+    TOLERANCES = "TOLERANCES"
+    METHOD = "METHOD"
+    SIGNIFICANCE = "SIGNIFICANCE"
+    PERCENT = "PERCENT"
+    CENTER = "CENTER"
+    MAX_TRIANGLES = "MAX_TRIANGLES"
+    OUTPUT = "OUTPUT"
+    LEVELS = "LEVELS"
+
+    # Core keywords, in the order of the enum options below.
+    METHODS = ("adaptive", "defloriani")
+    SIGNIFICANCES = ("tolerance", "percent")
+    CENTRES = ("edge", "usual")
+
+    def tr(self, text):
+        return QCoreApplication.translate("HierarchicalTin", text)
+
+    def createInstance(self):  # noqa: N802 - QGIS API
+        return type(self)()
+
+    def name(self):
+        return "hierarchicaltin"
+
+    def displayName(self):  # noqa: N802 - QGIS API
+        return self.tr("Adaptive hierarchical TIN from DEM")
+
+    def icon(self):
+        return QIcon(str(ICON))
+
+    def shortHelpString(self):  # noqa: N802 - QGIS API
+        return self.tr(
+            "<p>Turns a raster DEM into a hierarchy of triangulated irregular networks (TINs): one TIN per "
+            "tolerance, from coarse to fine. Every level is a complete TIN whose vertices are DEM posts and "
+            "whose surface stays within that level's tolerance of every valid post; each triangle of a level "
+            "lies inside one triangle of the level above (its parent), so the levels nest like a tree. "
+            "The adaptive method splits triangles along terrain features such as ridges and valleys, which "
+            "gives fewer and less slivery triangles than the classic split at the point of largest "
+            "error.</p>"
+            "<h3>Parameters</h3>"
+            "<ul>"
+            "<li><b>DEM</b> and <b>Band</b>: the elevation raster (a file GDAL reads: GeoTIFF, SRTM .hgt, DTED, "
+            "USGS DEM, ASCII grid...) and the band holding heights. Nodata posts are not measured; where a "
+            "triangle corner falls on one, its height is filled from valid neighbours.</li>"
+            "<li><b>Tolerances</b>: comma-separated, in the DEM's height units (metres), strictly decreasing, "
+            "one per level, at most 16; e.g. 80,40,20,10 makes four levels.</li>"
+            "<li><b>Method</b>: <i>Adaptive</i> (Scarlatos &amp; Pavlidis) measures each triangle's largest "
+            "error in four regions, inside and along each edge, and splits it at the significant ones with "
+            "one of five patterns (at the centre, at one edge with or without the centre, at two or three "
+            "edges), so that new edges follow ridges and valleys. <i>De Floriani et al. 1984</i>, for "
+            "comparison, always joins the corners to the interior post of largest error.</li>"
+            "<li><b>Significant error</b>: when a split point counts as significant: its error is above the "
+            "level's tolerance, or it is also at least a percentage of the largest error in its "
+            "triangle.</li>"
+            "<li><b>Percentage</b>: that percentage, greater than 0 and at most 100 (used by the second "
+            "choice only).</li>"
+            "<li><b>Centre split</b>: a triangle split at an edge is also split at its centre only when the "
+            "centre's error is at least that of the edge point (the paper's recommendation), or whenever "
+            "the centre is significant by the rule above.</li>"
+            "<li><b>Maximum triangles per level</b>: stops refining a level at this many triangles even if its "
+            "tolerance is not met yet (0: no cap). The log says which levels were capped.</li>"
+            "<li><b>Output</b>: the GeoPackage (.gpkg) to write; an existing file is replaced only when the "
+            "run succeeds.</li>"
+            "</ul>"
+            "<h3>Output</h3>"
+            "<p>One GeoPackage in the DEM's CRS with a polygon Z layer per level, <b>level_1</b> (coarsest) to "
+            "<b>level_N</b>. Fields: tri_id (unique in the file); parent_id (the tri_id of the triangle of the "
+            "previous level it lies in, empty on level 1); nbr1, nbr2, nbr3 (the triangles across its three "
+            "edges, empty on the border); v1, v2, v3 (its corner points, pt_id "
+            "of the points layer); max_error (largest height difference between the DEM and the triangle "
+            "over the posts it covers); sliver (perimeter&sup2;/area scaled so an equilateral triangle is 1); "
+            "split (the split pattern that created it). The <b>points</b> layer holds every vertex once "
+            "(pt_id, row, col, level: the first level using it, filled: its height was filled because the "
+            "post is nodata). The <b>levels</b> table summarises each level (tolerance, triangles, errors "
+            "reached, whether the tolerance was met) and <b>header</b> records the DEM and the options. "
+            "Run from the toolbox, the level and points layers are added to the project, styled by error. "
+            "The algorithm also returns the number of levels.</p>"
+            "<h3>Reference</h3>"
+            "<p>L. L. Scarlatos and T. Pavlidis, <i>Hierarchical triangulation using terrain features</i>. "
+            "Portions were presented at IEEE Visualization '90; the full paper, which this algorithm "
+            "follows, appeared in the Auto-Carto proceedings.</p>"
+        )
+
+    def initAlgorithm(self, config=None):  # noqa: N802 - QGIS API
+        self.addParameter(QgsProcessingParameterRasterLayer(self.INPUT, self.tr("DEM")))
+        # Optional only so that qgis_process falls back to band 1 when BAND is not given: QGIS 3.22
+        # does not apply a band parameter's default when checking mandatory parameters.
+        self.addParameter(QgsProcessingParameterBand(
+            self.BAND, self.tr("Band"), defaultValue=1, parentLayerParameterName=self.INPUT, optional=True))
+        self.addParameter(QgsProcessingParameterString(
+            self.TOLERANCES, self.tr("Tolerances (m), coarsest level first, comma-separated"),
+            defaultValue="80,40,20,10"))
+        self.addParameter(QgsProcessingParameterEnum(
+            self.METHOD, self.tr("Method"),
+            options=[self.tr("Adaptive (Scarlatos & Pavlidis)"), self.tr("De Floriani et al. 1984")],
+            defaultValue=0))
+
+        advanced = [
+            QgsProcessingParameterEnum(
+                self.SIGNIFICANCE, self.tr("Significant error"),
+                options=[self.tr("Above the level tolerance"),
+                         self.tr("Above a percentage of the triangle's largest error")],
+                defaultValue=0),
+            QgsProcessingParameterNumber(
+                self.PERCENT, self.tr("Percentage of the triangle's largest error"), type=DOUBLE,
+                defaultValue=75.0, minValue=0.0, maxValue=100.0),
+            QgsProcessingParameterEnum(
+                self.CENTER, self.tr("Centre split"),
+                options=[self.tr("Only when at least as significant as the edge point"),
+                         self.tr("Usual largest-error measure")],
+                defaultValue=0),
+            QgsProcessingParameterNumber(
+                self.MAX_TRIANGLES, self.tr("Maximum triangles per level (0: no cap)"), type=INTEGER,
+                defaultValue=0, minValue=0),
+        ]
+        for parameter in advanced:
+            parameter.setFlags(parameter.flags() | ADVANCED)
+            self.addParameter(parameter)
+
+        self.addParameter(QgsProcessingParameterFileDestination(
+            self.OUTPUT, self.tr("Hierarchical TIN"), fileFilter=self.tr("GeoPackage (*.gpkg *.GPKG)")))
+        self.addOutput(QgsProcessingOutputNumber(self.LEVELS, self.tr("Number of levels")))
+
+    def processAlgorithm(self, parameters, context, feedback):  # noqa: N802 - QGIS API
+        # Everything cheap is checked before the DEM is read.
+        layer = self.parameterAsRasterLayer(parameters, self.INPUT, context)
+        if layer is None:
+            raise QgsProcessingException(self.invalidRasterError(parameters, self.INPUT))
+        dataset = self.dem_dataset(layer)
+
+        band = self.parameterAsInt(parameters, self.BAND, context)
+        if not 1 <= band <= layer.bandCount():
+            count = layer.bandCount()
+            raise QgsProcessingException(self.tr("BAND: band {} does not exist; {} has {} band{}.").format(
+                band, layer.name(), count, "" if count == 1 else "s"))
+
+        try:
+            tolerances = parse_tolerances(self.parameterAsString(parameters, self.TOLERANCES, context))
+        except InputError as error:
+            raise QgsProcessingException(str(error)) from None
+
+        percent = self.parameterAsDouble(parameters, self.PERCENT, context)
+        if not 0.0 < percent <= 100.0:
+            raise QgsProcessingException(self.tr(
+                "PERCENT must be greater than 0 and at most 100 (got {:g}).").format(percent))
+
+        max_triangles = self.parameterAsInt(parameters, self.MAX_TRIANGLES, context)
+        if max_triangles < 0:
+            raise QgsProcessingException(self.tr(
+                "MAX_TRIANGLES must be 0 (no cap) or a positive number of triangles (got {}).").format(
+                max_triangles))
+
+        output = self.parameterAsFileOutput(parameters, self.OUTPUT, context)
+        try:
+            check_output_path(output)  # now, rather than after minutes of triangulation
+        except InputError as error:
+            raise QgsProcessingException(str(error)) from None
+
+        method = self.METHODS[self.parameterAsEnum(parameters, self.METHOD, context)]
+        significance = self.SIGNIFICANCES[self.parameterAsEnum(parameters, self.SIGNIFICANCE, context)]
+        centre = self.CENTRES[self.parameterAsEnum(parameters, self.CENTER, context)]
+
+        try:
+            dem = read_dem(dataset, band=band)
+            for warning in dem.warnings:
+                feedback.pushWarning(warning)
+            feedback.setProgress(READ_END)
+
+            hierarchy = build_hierarchy(
+                dem.z, dem.valid, dem.spacing, tolerances, method=method, significance=significance,
+                percent=percent, centre=centre, max_triangles=max_triangles,
+                progress=self.progress_between(feedback, READ_END, BUILD_END),
+                is_cancelled=feedback.isCanceled)
+            self.report_levels(hierarchy, max_triangles, feedback)
+
+            write_geopackage(
+                output, hierarchy, dem, progress=self.progress_between(feedback, BUILD_END, 100.0),
+                is_cancelled=feedback.isCanceled, log=feedback.pushDebugInfo)
+        except InputError as error:
+            raise QgsProcessingException(str(error)) from None
+        except Cancelled:
+            # The core writes atomically, so a cancelled run leaves no partial GeoPackage to return.
+            raise QgsProcessingException(self.tr("Cancelled: nothing was written.")) from None
+
+        if context.project() is not None:
+            self.load_on_completion(output, hierarchy, context)
+        return {self.OUTPUT: output, self.LEVELS: len(hierarchy.levels)}
+
+    def dem_dataset(self, layer):
+        """The name GDAL opens the raster by; only file rasters read through GDAL qualify."""
+        if layer.providerType() != "gdal":
+            raise QgsProcessingException(self.tr(
+                "INPUT: {} is served by the '{}' provider, but the triangulation reads DEM files through "
+                "GDAL. Save the layer as a GeoTIFF (Export > Save As...) and run the algorithm on that "
+                "file.").format(layer.name(), layer.providerType()))
+        source = layer.source()
+        if "|" in source:  # QGIS appends its own options after '|'; GDAL wants the path alone
+            source = QgsProviderRegistry.instance().decodeUri("gdal", source).get("path") or source
+        return source
+
+    @staticmethod
+    def progress_between(feedback, start, end):
+        def progress(fraction):
+            feedback.setProgress(start + (end - start) * min(max(fraction, 0.0), 1.0))
+        return progress
+
+    def report_levels(self, hierarchy, max_triangles, feedback):
+        for number, level in enumerate(hierarchy.levels, start=1):
+            if level.met:
+                outcome = self.tr("tolerance met")
+            else:
+                outcome = self.tr("capped at {} triangles before the tolerance held").format(max_triangles)
+            feedback.pushInfo(self.tr(
+                "Level {}: tolerance {:g} m, {} triangles, largest error {:.2f} m, RMSE {:.2f} m, {}").format(
+                number, level.tolerance, level.n_triangles, level.error, level.rmse, outcome))
+
+    def load_on_completion(self, output, hierarchy, context):
+        """Asks the toolbox to add the level and points layers to the project once the run has finished.
+
+        qgis_process and processing.run() ignore this request, so it is safe in every context.
+        """
+        stem = Path(output).stem
+        count = len(hierarchy.levels)
+        layers = [(f"level_{number}", self.tr("{} level {} ({:g} m)").format(stem, number, level.tolerance),
+                   LEVEL_STYLE, number == count, number)
+                  for number, level in enumerate(hierarchy.levels, start=1)]
+        # Only the finest level starts visible: the levels overlap, and the points of every level at
+        # once hide the triangles.
+        layers.append(("points", self.tr("{} points").format(stem), POINTS_STYLE, False, count + 1))
+        for table, name, style, visible, sort_key in layers:
+            details = QgsProcessingContext.LayerDetails(
+                name, context.project(), self.OUTPUT, QgsProcessingUtils.LayerHint.Vector)
+            details.forceName = True  # otherwise "use file name as layer name" gives every level the same name
+            if hasattr(QgsProcessingContext.LayerDetails, "groupName"):  # newer QGIS: group and order them
+                details.groupName = stem
+                details.layerSortKey = sort_key
+            details.setPostProcessor(style_loaded_layer(style, visible))
+            context.addLayerToLoadOnCompletion(f"{output}|layername={table}", details)

@@ -1,0 +1,24 @@
+# SPDX-License-Identifier: GPL-2.0-or-later
+"""The plugin object: it only registers the Processing provider; the toolbox is the user interface."""
+from qgis.core import QgsApplication
+
+from .provider import AhtProvider
+
+
+class AhtPlugin:
+    def __init__(self, iface):
+        # iface is deliberately not kept: qgis_process has no interface, and nothing here needs one.
+        self.provider = None
+
+    def initProcessing(self):  # noqa: N802 - QGIS calls it (qgis_process calls only this)
+        if self.provider is None:  # QGIS desktop calls initProcessing() and then initGui()
+            self.provider = AhtProvider()
+            QgsApplication.processingRegistry().addProvider(self.provider)
+
+    def initGui(self):  # noqa: N802 - QGIS calls it
+        self.initProcessing()
+
+    def unload(self):
+        if self.provider is not None:
+            QgsApplication.processingRegistry().removeProvider(self.provider)
+            self.provider = None

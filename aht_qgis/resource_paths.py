@@ -1,0 +1,8 @@
+# SPDX-License-Identifier: GPL-2.0-or-later
+"""Files the plugin ships in aht/resources (the repository's resources/ folder, copied by `make package`)."""
+from pathlib import Path
+
+RESOURCES = Path(__file__).resolve().parent / "resources"
+ICON = RESOURCES / "aht.svg"
+LEVEL_STYLE = RESOURCES / "level.qml"
+POINTS_STYLE = RESOURCES / "points.qml"

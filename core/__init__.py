@@ -1,0 +1,15 @@
+# SPDX-License-Identifier: GPL-2.0-or-later
+"""Adaptive hierarchical triangulation of a DEM (Scarlatos & Pavlidis), without QGIS.
+
+    dem = read_dem("N44W072.hgt")
+    h = build_hierarchy(dem.z, dem.valid, dem.spacing, [80, 40, 20, 10])
+    write_geopackage("tin.gpkg", h, dem)
+"""
+from .errors import Cancelled, InputError
+from .hierarchy import SPLIT_NAMES, Hierarchy, Level
+from .triangulate import build_hierarchy
+from .dem import Dem, read_dem
+from .geopackage import write_geopackage
+
+__all__ = ["build_hierarchy", "read_dem", "write_geopackage", "Dem", "Hierarchy", "Level",
+           "SPLIT_NAMES", "InputError", "Cancelled"]

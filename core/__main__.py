@@ -1,0 +1,122 @@
+# SPDX-License-Identifier: GPL-2.0-or-later
+"""Command line: python3 -m core DEM OUT.gpkg --tolerances 80,40,20,10"""
+import argparse
+import signal
+import sys
+import time
+
+from .dem import read_dem
+from .errors import Cancelled, InputError
+from .geopackage import check_output_path, write_geopackage
+from .options import parse_tolerances
+from .triangulate import build_hierarchy
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(
+        prog="python3 -m core",
+        description="Triangulate a DEM into a hierarchy of TINs, one level per tolerance, "
+                    "written as one GeoPackage (Scarlatos & Pavlidis).")
+    parser.add_argument("dem", help="a raster GDAL reads: GeoTIFF, DTED, SRTM .hgt, USGS .dem, ASCII grid, VRT...")
+    parser.add_argument("output", help="the GeoPackage to write (.gpkg); an existing file is replaced")
+    parser.add_argument("--tolerances", required=True,
+                        help="decreasing heights, one per level, coarsest first, e.g. 80,40,20,10")
+    parser.add_argument("--band", type=int, default=1, help="raster band (default 1)")
+    parser.add_argument("--method", choices=("adaptive", "defloriani"), default="adaptive")
+    parser.add_argument("--significance", choices=("tolerance", "percent"), default="tolerance",
+                        help="a point is significant above the tolerance, or above --percent of its "
+                             "triangle's largest error")
+    parser.add_argument("--percent", type=float, default=75.0, help="for --significance percent (default 75)")
+    parser.add_argument("--centre", choices=("edge", "usual"), default="edge",
+                        help="a centre joins an edge split only if at least as significant as the edge "
+                             "point (edge), or by the usual rule (usual)")
+    parser.add_argument("--max-triangles", type=int, default=0, help="cap per level (default 0: no cap)")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress indicator")
+    args = parser.parse_args(argv)
+
+    cancel = _CtrlC()
+    show = _Progress(enabled=not args.quiet and sys.stderr.isatty())
+    try:
+        tolerances = parse_tolerances(args.tolerances)
+        check_output_path(args.output)
+        dem = read_dem(args.dem, band=args.band)
+        for warning in dem.warnings:
+            print(f"warning: {warning}", file=sys.stderr)
+        with cancel:
+            h = build_hierarchy(dem.z, dem.valid, dem.spacing, tolerances, method=args.method,
+                                significance=args.significance, percent=args.percent, centre=args.centre,
+                                max_triangles=args.max_triangles, progress=show.phase("triangulating", 0.0, 0.8),
+                                is_cancelled=cancel)
+            write_geopackage(args.output, h, dem, progress=show.phase("writing", 0.8, 1.0), is_cancelled=cancel,
+                             log=show.log)
+        show.done()
+    except InputError as e:
+        show.done()
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:  # disk full, permissions...: the file was not written either
+        show.done()
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    except (Cancelled, KeyboardInterrupt):
+        show.done()
+        print("cancelled: nothing was written", file=sys.stderr)
+        return 130
+    for k, level in enumerate(h.levels, 1):
+        print(f"level {k}: tolerance {level.tolerance:g}, {level.n_triangles} triangles, "
+              f"{level.n_points} points, error reached {level.error:.6g}, rmse {level.rmse:.4g}"
+              + ("" if level.met else " (stopped by --max-triangles: tolerance not met)"))
+    print(f"wrote {args.output}")
+    return 0
+
+
+class _CtrlC:
+    """The first Ctrl-C asks the work to stop cleanly (is_cancelled); a second one interrupts."""
+
+    def __init__(self):
+        self.requested = False
+
+    def __call__(self):
+        return self.requested
+
+    def __enter__(self):
+        def handler(signum, frame):
+            if self.requested:
+                raise KeyboardInterrupt
+            self.requested = True
+            print("\ncancelling...", file=sys.stderr)
+        self.previous = signal.signal(signal.SIGINT, handler)
+        return self
+
+    def __exit__(self, *exc):
+        signal.signal(signal.SIGINT, self.previous)
+
+
+class _Progress:
+    def __init__(self, enabled):
+        self.enabled, self.shown, self.start = enabled, "", time.monotonic()
+
+    def phase(self, label, begin, end):
+        def progress(fraction):
+            if self.enabled:
+                percent = 100 * (begin + (end - begin) * fraction)
+                text = f"\r{label} {percent:5.1f}%  {time.monotonic() - self.start:6.1f} s"
+                if text != self.shown:
+                    sys.stderr.write(text)
+                    sys.stderr.flush()
+                    self.shown = text
+        return progress
+
+    def log(self, message):
+        self.done()
+        print(message, file=sys.stderr)
+
+    def done(self):
+        if self.enabled and self.shown:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+            self.shown = ""
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,225 @@
+# SPDX-License-Identifier: GPL-2.0-or-later
+"""Read one band of any raster GDAL opens as a grid of heights.
+
+Posts are the pixel centres of the geotransform. The grid is always returned
+north-up (row 0 is the northern edge, columns run east), which is what
+Hierarchy's "counter-clockwise on the map" needs.
+"""
+import math
+import operator
+import os
+from dataclasses import dataclass
+
+import numpy as np
+from osgeo import gdal, osr
+
+from .errors import InputError
+
+# No terrain on Earth comes near this; a value beyond it is a fill value nobody declared.
+MAX_ABS_HEIGHT = 1e6
+
+_FEET = {"ft", "foot", "feet", "us-ft", "us survey foot", "ftus"}
+
+
+@dataclass(frozen=True, eq=False)
+class Dem:
+    """A north-up grid of heights and where its posts are."""
+
+    z: np.ndarray           # (rows, cols) float64; meaningless where not `valid`
+    valid: np.ndarray       # (rows, cols) bool: False at nodata, NaN and masked posts
+    geotransform: tuple     # GDAL's 6 numbers; gt[1] > 0, gt[5] < 0, gt[2] == gt[4] == 0
+    crs_wkt: str            # '' when the raster has no CRS
+    spacing: tuple          # (x, y) distance between posts in metres (map units without a CRS)
+    geographic: bool        # the CRS is geographic: spacing measured on its ellipsoid
+    name: str               # file name, without its folder
+    band: int
+    nodata: object          # float, or None when the band declares none
+    warnings: tuple = ()    # of str, for the user
+
+    @property
+    def shape(self):
+        return self.z.shape
+
+    def post_xy(self, row, col):
+        """Map coordinates of posts (scalars or arrays): the centres of their pixels."""
+        gt = self.geotransform
+        return (gt[0] + (np.asarray(col, np.float64) + 0.5) * gt[1],
+                gt[3] + (np.asarray(row, np.float64) + 0.5) * gt[5])
+
+
+def read_dem(path, band=1):
+    """Read `band` of the raster at `path`; raise InputError when it cannot be triangulated."""
+    path = os.fspath(path)
+    name = os.path.basename(path.rstrip("/\\")) or path
+    ds, message = _quietly(gdal.OpenEx, path, gdal.OF_RASTER | gdal.OF_VERBOSE_ERROR)
+    if ds is None:
+        # Asked only now: GDAL also opens names that are no files (NETCDF:"f.nc":z, /vsizip/...).
+        if not os.path.exists(path):
+            raise InputError(f"{path}: no such file: expected the path of a DEM raster")
+        vector, _ = _quietly(gdal.OpenEx, path, gdal.OF_VECTOR)
+        if vector is not None:
+            driver = vector.GetDriver().ShortName
+            raise InputError(f"{name} is a vector file ({driver}), not a raster: expected a DEM raster")
+        raise InputError(f"{name}: GDAL cannot open it as a raster ({message or 'unknown format'}): "
+                         "expected a DEM raster such as GeoTIFF, DTED, SRTM .hgt or ASCII grid")
+    rows, cols = ds.RasterYSize, ds.RasterXSize
+    try:
+        band = operator.index(band)
+    except TypeError:
+        raise InputError(f"band: expected a whole number, got {band!r}") from None
+    if not 1 <= band <= ds.RasterCount:
+        raise InputError(f"{name}: band {band} requested, the raster has {ds.RasterCount}")
+    if rows < 2 or cols < 2:
+        raise InputError(f"{name} is {cols} x {rows} posts: no triangle can be made, "
+                         "expected at least 2 rows and 2 columns")
+    rb = ds.GetRasterBand(band)
+    if gdal.DataTypeIsComplex(rb.DataType):
+        raise InputError(f"{name}: band {band} is complex ({gdal.GetDataTypeName(rb.DataType)}): "
+                         "expected real heights")
+
+    warnings = []
+    gt = ds.GetGeoTransform(can_return_null=True)
+    if gt is None:
+        # Row 0 on top, one unit per post: the Hierarchy's own grid coordinates.
+        gt = (0.0, 1.0, 0.0, 0.0, 0.0, -1.0)
+        warnings.append("no georeferencing: posts are placed 1 map unit apart")
+    gt = tuple(float(v) for v in gt)
+    if gt[2] != 0 or gt[4] != 0:
+        raise InputError(f"{name} has a rotated geotransform (terms {gt[2]:g}, {gt[4]:g}): expected a "
+                         "north-up grid; warp it first (gdalwarp, or QGIS Raster > Projections > Warp)")
+    if gt[1] == 0 or gt[5] == 0:
+        raise InputError(f"{name}: its geotransform has a zero post spacing ({gt[1]:g}, {gt[5]:g})")
+
+    raw, message = _quietly(rb.ReadAsArray)
+    if raw is None:
+        raise InputError(f"{name}: GDAL could not read band {band} ({message or 'read error'}): "
+                         "the file may be truncated or damaged")
+    nodata = rb.GetNoDataValue()
+    valid = _not_nodata(raw, nodata)
+    if not rb.GetMaskFlags() & (gdal.GMF_ALL_VALID | gdal.GMF_NODATA):
+        # An explicit mask band or alpha channel: GDAL already knows which posts are void.
+        mask, _ = _quietly(rb.GetMaskBand().ReadAsArray)
+        if mask is not None:
+            valid &= mask > 0
+    z = raw.astype(np.float64)
+    del raw
+    scale, offset = rb.GetScale(), rb.GetOffset()
+    if scale not in (None, 1.0) or offset not in (None, 0.0):
+        z *= 1.0 if scale is None else scale
+        z += 0.0 if offset is None else offset
+    valid &= ~np.isnan(z)
+    _check_heights(z, valid, name, band)
+    if not valid.any():
+        raise InputError(f"{name}: every post of band {band} is nodata"
+                         + (f" ({nodata:g})" if nodata is not None else "") + ": nothing to triangulate")
+
+    # South-up or east-to-west rasters are flipped so that the Hierarchy's
+    # counter-clockwise triangles stay counter-clockwise on the map.
+    if gt[5] > 0:
+        z, valid = z[::-1], valid[::-1]
+        gt = (gt[0], gt[1], 0.0, gt[3] + rows * gt[5], 0.0, -gt[5])
+        warnings.append("the raster is south-up: rows were flipped so that row 0 is the northern edge")
+    if gt[1] < 0:
+        z, valid = z[:, ::-1], valid[:, ::-1]
+        gt = (gt[0] + cols * gt[1], -gt[1], 0.0, gt[3], 0.0, gt[5])
+        warnings.append("the raster runs east to west: columns were flipped so that column 0 is the western edge")
+    z, valid = np.ascontiguousarray(z), np.ascontiguousarray(valid)
+
+    crs_wkt = ds.GetProjection() or ""
+    srs = None
+    if crs_wkt:
+        srs = osr.SpatialReference()
+        try:
+            parsed = srs.ImportFromWkt(crs_wkt) == 0
+        except RuntimeError:  # osr exceptions turned on by the host
+            parsed = False
+        if not parsed:
+            srs = None
+            warnings.append("the CRS could not be parsed: spacing taken in map units")
+    geographic = bool(srs is not None and srs.IsGeographic())
+    if srs is None:
+        spacing = (gt[1], -gt[5])
+        if not crs_wkt:
+            warnings.append("no CRS: output will have no CRS"
+                            + _looks_like_degrees(gt, rows, cols))
+    elif geographic:
+        spacing = _geographic_spacing(srs, gt, rows, cols, name)
+    else:
+        metres = srs.GetLinearUnits() or 1.0
+        spacing = (gt[1] * metres, -gt[5] * metres)
+    if (rb.GetUnitType() or "").strip().lower() in _FEET:
+        warnings.append("heights are in feet: tolerances and errors are in feet too")
+
+    return Dem(z=z, valid=valid, geotransform=gt, crs_wkt=crs_wkt, spacing=tuple(map(float, spacing)),
+               geographic=geographic, name=name, band=band,
+               nodata=None if nodata is None else float(nodata), warnings=tuple(warnings))
+
+
+def _quietly(fn, *args):
+    """Call GDAL without printing and without raising, whatever the host's exception setting."""
+    gdal.PushErrorHandler("CPLQuietErrorHandler")
+    gdal.ErrorReset()
+    try:
+        return fn(*args), gdal.GetLastErrorMsg()
+    except RuntimeError as e:  # the host (e.g. another plugin) turned gdal.UseExceptions() on
+        return None, str(e)
+    finally:
+        gdal.PopErrorHandler()
+
+
+def _not_nodata(raw, nodata):
+    """Posts that are not the nodata value, compared in the band's own type."""
+    if nodata is None:
+        return np.ones(raw.shape, bool)
+    if math.isnan(nodata):
+        return ~np.isnan(raw) if raw.dtype.kind == "f" else np.ones(raw.shape, bool)
+    if raw.dtype.kind in "iu":
+        info = np.iinfo(raw.dtype)
+        if nodata != int(nodata) or not info.min <= nodata <= info.max:
+            return np.ones(raw.shape, bool)  # a value the band cannot hold marks nothing
+        return raw != raw.dtype.type(int(nodata))
+    # A Float32 band holds float32(nodata), which need not equal the double GDAL reports.
+    return raw != raw.dtype.type(nodata)
+
+
+def _check_heights(z, valid, name, band):
+    bad = valid & ~(np.abs(z) <= MAX_ABS_HEIGHT)
+    if bad.any():
+        r, c = np.argwhere(bad)[0]
+        value = z[r, c]
+        raise InputError(
+            f"{name}: band {band} holds {value:g} at {int(bad.sum())} posts (first at row {r}, column {c}), "
+            f"expected heights within ±{MAX_ABS_HEIGHT:g}: it is probably a nodata value the file does not "
+            f"declare. Declare it (gdal_translate -a_nodata {value:g} IN OUT.tif; in QGIS: Raster > "
+            "Conversion > Translate, 'Assign a specified nodata value') and use the new file")
+
+
+def _geographic_spacing(srs, gt, rows, cols, name):
+    """East-west and north-south length of one post at the DEM's centre, on the CRS's ellipsoid."""
+    import pyproj  # only geographic DEMs need it
+
+    to_deg = math.degrees(srs.GetAngularUnits() or math.radians(1.0))
+    dx, dy = gt[1] * to_deg, -gt[5] * to_deg
+    lon = (gt[0] + cols / 2 * gt[1]) * to_deg
+    lat = (gt[3] + rows / 2 * gt[5]) * to_deg
+    north, south = gt[3] * to_deg, (gt[3] + rows * gt[5]) * to_deg
+    if max(abs(north), abs(south)) > 90 + dy:
+        raise InputError(f"{name} reaches latitude {max(north, south, key=abs):g} with a geographic CRS: "
+                         "expected -90..90; the CRS is probably wrong (assign the right one with "
+                         "gdal_translate -a_srs)")
+    lat = min(max(lat, -90 + dy / 2), 90 - dy / 2)
+    rf = srs.GetInvFlattening()
+    a = srs.GetSemiMajor()
+    geod = pyproj.Geod(a=a, rf=rf) if rf else pyproj.Geod(a=a, b=a)
+    ew = geod.inv(lon - dx / 2, lat, lon + dx / 2, lat)[2]
+    ns = geod.inv(lon, lat - dy / 2, lon, lat + dy / 2)[2]
+    return ew, ns
+
+
+def _looks_like_degrees(gt, rows, cols):
+    west, north = gt[0], gt[3]
+    east, south = gt[0] + cols * gt[1], gt[3] + rows * gt[5]
+    if gt[1] < 0.1 and -180 <= west < east <= 360 and -90 <= south < north <= 90:
+        return ("; its coordinates look like degrees: if they are, assign a CRS "
+                "(gdal_translate -a_srs EPSG:4326 IN OUT.tif) so that post spacing is measured in metres")
+    return ""

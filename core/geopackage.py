@@ -1,0 +1,627 @@
+# SPDX-License-Identifier: GPL-2.0-or-later
+"""Write a Hierarchy as one GeoPackage, and read it back.
+
+OGR creates the file, its layers, fields, SRS, empty spatial indexes and the
+small tables; the triangles and points are then bulk-inserted with sqlite3
+from geometry blobs built by numpy (every triangle has the same byte layout),
+and each R*tree is packed in bulk instead of row by row. About 14x faster than
+feeding OGR one feature at a time (bench/bench_writer.py, N44W072).
+
+The file is written under a temporary name beside the target and moved onto
+it only when complete, so a failure or a cancel never leaves a partial file
+and never damages an existing one.
+"""
+import configparser
+import datetime
+import fnmatch
+import json
+import os
+import sqlite3
+import tempfile
+
+import numpy as np
+from osgeo import gdal, ogr, osr
+
+from .errors import Cancelled, InputError
+from .hierarchy import SPLIT_NAMES, Hierarchy, Level
+
+CHUNK = 50_000  # rows per executemany(): bounds memory, and how often is_cancelled() is asked
+
+_PACKAGE = os.path.dirname(os.path.abspath(__file__))
+
+_LEVEL_FIELDS = (("tri_id", ogr.OFTInteger), ("parent_id", ogr.OFTInteger),
+                 ("nbr1", ogr.OFTInteger), ("nbr2", ogr.OFTInteger), ("nbr3", ogr.OFTInteger),
+                 ("v1", ogr.OFTInteger), ("v2", ogr.OFTInteger), ("v3", ogr.OFTInteger),
+                 ("max_error", ogr.OFTReal), ("sliver", ogr.OFTReal), ("split", ogr.OFTString))
+_POINT_FIELDS = (("pt_id", ogr.OFTInteger), ("row", ogr.OFTInteger), ("col", ogr.OFTInteger),
+                 ("level", ogr.OFTInteger), ("filled", ogr.OFTInteger))
+_LEVELS_FIELDS = (("level", ogr.OFTInteger), ("tolerance", ogr.OFTReal), ("n_points", ogr.OFTInteger),
+                  ("n_triangles", ogr.OFTInteger), ("max_error", ogr.OFTReal), ("rmse", ogr.OFTReal),
+                  ("mean_sliver", ogr.OFTReal), ("mean_children", ogr.OFTReal), ("met", ogr.OFTInteger))
+_HEADER_FIELDS = (("origin_x", ogr.OFTReal), ("origin_y", ogr.OFTReal), ("spacing_x", ogr.OFTReal),
+                  ("spacing_y", ogr.OFTReal), ("rows", ogr.OFTInteger), ("cols", ogr.OFTInteger),
+                  ("z_min", ogr.OFTReal), ("z_max", ogr.OFTReal), ("n_levels", ogr.OFTInteger),
+                  ("crs", ogr.OFTString), ("method", ogr.OFTString), ("options", ogr.OFTString),
+                  ("source", ogr.OFTString), ("version", ogr.OFTString))
+# QGIS's own layer_styles schema (QgsOgrProviderMetadata::saveStyle): QGIS applies the
+# row with useAsDefault = 1 when it opens the layer.
+_STYLE_FIELDS = (("f_table_catalog", ogr.OFTString, 256), ("f_table_schema", ogr.OFTString, 256),
+                 ("f_table_name", ogr.OFTString, 256), ("f_geometry_column", ogr.OFTString, 256),
+                 ("styleName", ogr.OFTString, 30), ("styleQML", ogr.OFTString, 0),
+                 ("styleSLD", ogr.OFTString, 0), ("useAsDefault", ogr.OFTInteger, 0),
+                 ("description", ogr.OFTString, 0), ("owner", ogr.OFTString, 30),
+                 ("ui", ogr.OFTString, 30), ("update_time", ogr.OFTDateTime, 0))
+
+# GeoPackage geometry blobs: 8-byte GP header (little endian, flags 0x03 = xy envelope,
+# 0x01 = none), then ISO WKB. Packed (numpy's default), so one record is one blob.
+_TRIANGLE = np.dtype([("gp", "S2"), ("version", "u1"), ("flags", "u1"), ("srs_id", "<i4"),
+                      ("envelope", "<f8", 4), ("order", "u1"), ("type", "<u4"), ("rings", "<u4"),
+                      ("count", "<u4"), ("xyz", "<f8", (4, 3))])
+_POINT = np.dtype([("gp", "S2"), ("version", "u1"), ("flags", "u1"), ("srs_id", "<i4"),
+                   ("order", "u1"), ("type", "<u4"), ("xyz", "<f8", 3)])
+_WKB_POLYGON_Z, _WKB_POINT_Z = 1003, 1001
+GEOMETRY_COLUMN = "geom"
+
+
+def write_geopackage(path, hierarchy, dem, *, progress=None, is_cancelled=None, log=None, styles=None):
+    """Write `hierarchy` (built on `dem`) to the GeoPackage `path`, replacing any file there.
+
+    styles: {layer-name pattern: QML text}, e.g. {"level_*": qml}; None uses
+    resources/level.qml and resources/points.qml when they exist, {} writes none.
+    """
+    progress = progress or (lambda fraction: None)
+    is_cancelled = is_cancelled or (lambda: False)
+    log = log or (lambda message: None)
+    target = os.path.abspath(os.fspath(path))
+    check_output_path(target)
+    _check_hierarchy(hierarchy, dem)
+    styles = _default_styles() if styles is None else dict(styles)
+    folder, base = os.path.split(target)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix="." + os.path.splitext(base)[0] + ".", suffix=".part.gpkg", dir=folder)
+    except OSError as e:
+        raise InputError(f"cannot write in the folder {folder} ({e.strerror}): choose another folder") from None
+    os.close(fd)
+    try:
+        os.remove(tmp)  # GDAL creates the file itself; the name stays ours in this folder
+        if os.path.exists(target):
+            log(f"overwriting {target}")
+        if is_cancelled():
+            raise Cancelled()
+        _Writer(tmp, hierarchy, dem, styles, progress, is_cancelled).run()
+        try:
+            os.replace(tmp, target)
+        except PermissionError as e:
+            raise InputError(f"cannot replace {target} ({e.strerror}): it may be open in another program; "
+                             "close it there or choose another file name") from None
+        progress(1.0)
+    except BaseException:
+        for name in (tmp, tmp + "-journal", tmp + "-wal", tmp + "-shm"):
+            try:
+                os.remove(name)
+            except OSError:
+                pass
+        raise
+
+
+def read_geopackage(path):
+    """Read a file written by write_geopackage back into a Hierarchy.
+
+    Level.passes, Level.created and Hierarchy.initial_triangles are not stored:
+    they come back as 0.
+    """
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise InputError(f"{path}: no such file: expected a GeoPackage written by aht")
+    con = sqlite3.connect(f"file:{_uri_path(path)}?mode=ro", uri=True)
+    try:
+        return _read(con)
+    except (sqlite3.DatabaseError, KeyError) as e:
+        raise InputError(f"{path}: expected a GeoPackage written by aht, cannot read it ({e})") from None
+    finally:
+        con.close()
+
+
+def plugin_version():
+    """The `version` of metadata.txt beside the package (repository or plugin zip), else '0'."""
+    parser = configparser.ConfigParser(interpolation=None, strict=False)
+    try:
+        parser.read(os.path.join(os.path.dirname(_PACKAGE), "metadata.txt"), encoding="utf-8")
+        return parser.get("general", "version", fallback="0").strip() or "0"
+    except (configparser.Error, OSError, UnicodeError):
+        return "0"
+
+
+def check_output_path(path):
+    """Raise InputError if write_geopackage() could not write `path`: call it before long work."""
+    target = os.path.abspath(os.fspath(path))
+    folder, base = os.path.split(target)
+    if os.path.isdir(target):
+        raise InputError(f"{target} is a folder: expected the path of a .gpkg file")
+    if not base.lower().endswith(".gpkg"):
+        raise InputError(f"{base}: expected a file name ending in .gpkg")
+    if not os.path.isdir(folder):
+        raise InputError(f"the folder {folder} does not exist: create it or choose another")
+    if not os.access(folder, os.W_OK):
+        raise InputError(f"cannot write in the folder {folder}: choose another folder")
+
+
+def _check_hierarchy(h, dem):
+    if tuple(h.shape) != tuple(dem.shape):
+        raise InputError(f"the hierarchy is for a {h.shape[0]} x {h.shape[1]} grid, "
+                         f"the DEM is {dem.shape[0]} x {dem.shape[1]}: expected the DEM it was built on")
+    if not h.levels:
+        raise InputError("the hierarchy has no level: expected at least one")
+    m = h.n_points
+    for name in ("point_col", "point_z", "point_level", "point_filled"):
+        if len(getattr(h, name)) != m:
+            raise InputError(f"Hierarchy.{name}: expected {m} values (one per point), got {len(getattr(h, name))}")
+    rows, cols = h.shape
+    if m and (h.point_row.min() < 0 or h.point_row.max() >= rows or h.point_col.min() < 0
+              or h.point_col.max() >= cols):
+        raise InputError(f"Hierarchy points: expected rows 0..{rows - 1} and columns 0..{cols - 1}")
+    above = 0
+    for k, level in enumerate(h.levels, 1):
+        n = level.n_triangles
+        t = np.asarray(level.triangles)
+        if t.ndim != 2 or t.shape[1] != 3:
+            raise InputError(f"level {k}: expected (n, 3) triangles, got shape {t.shape}")
+        if not 0 < level.n_points <= m:
+            raise InputError(f"level {k}: expected n_points in 1..{m}, got {level.n_points}")
+        if n and (t.min() < 0 or t.max() >= level.n_points):
+            raise InputError(f"level {k}: expected vertex indices in 0..{level.n_points - 1}, "
+                             f"got {t.min()}..{t.max()}")
+        for name, shape in (("parent", (n,)), ("neighbours", (n, 3)), ("max_error", (n,)),
+                            ("split", (n,)), ("sliver", (n,))):
+            got = np.shape(getattr(level, name))
+            if got != shape:
+                raise InputError(f"level {k}: expected {name} of shape {shape}, got {got}")
+        if n and (level.neighbours.min() < -1 or level.neighbours.max() >= n):
+            raise InputError(f"level {k}: expected neighbours in -1..{n - 1}")
+        if n and k > 1 and (level.parent.min() < 0 or level.parent.max() >= above):
+            raise InputError(f"level {k}: expected parents in 0..{above - 1}, "
+                             f"got {level.parent.min()}..{level.parent.max()}")
+        if n and (level.split.min() < 0 or level.split.max() >= len(SPLIT_NAMES)):
+            raise InputError(f"level {k}: expected split codes in 0..{len(SPLIT_NAMES) - 1}")
+        above = n
+
+
+class _Writer:
+    def __init__(self, tmp, hierarchy, dem, styles, progress, is_cancelled):
+        self.tmp, self.h, self.dem, self.styles = tmp, hierarchy, dem, styles
+        self.progress, self.is_cancelled = progress, is_cancelled
+        self.layers = [f"level_{k}" for k in range(1, len(hierarchy.levels) + 1)]
+        # tri_id: consecutive over the levels, from 1: offsets[k] + index + 1.
+        self.offsets = np.concatenate([[0], np.cumsum([lv.n_triangles for lv in hierarchy.levels])]).astype(int)
+        # Progress in rows: each is inserted, then indexed (_INDEX_SHARE of the work).
+        self.total = (int(self.offsets[-1]) + hierarchy.n_points) * (1 + _INDEX_SHARE) or 1
+        self.done = 0
+        self.x, self.y = dem.post_xy(hierarchy.point_row, hierarchy.point_col)
+        self.z = np.asarray(hierarchy.point_z, np.float64)
+
+    def run(self):
+        self._create_schema()
+        con = sqlite3.connect(self.tmp, isolation_level=None)
+        try:
+            # The file is a temporary one, discarded on any failure: no journal needed.
+            con.execute("PRAGMA journal_mode = OFF")
+            con.execute("PRAGMA synchronous = OFF")
+            tables = self.layers + ["points"]
+            marks = ", ".join("?" * len(tables))
+            if not self.dem.crs_wkt:
+                # GDAL files a layer without SRS under 0, "undefined geographic"; nothing says
+                # the DEM is geographic: -1 is GeoPackage's "undefined Cartesian".
+                con.execute(f"UPDATE gpkg_geometry_columns SET srs_id = -1 WHERE table_name IN ({marks})", tables)
+                con.execute(f"UPDATE gpkg_contents SET srs_id = -1 WHERE table_name IN ({marks})", tables)
+            found = dict(con.execute(f"SELECT table_name, srs_id FROM gpkg_geometry_columns "
+                                     f"WHERE table_name IN ({marks})", tables))
+            srs_id = [found[name] for name in tables]
+            for k, level in enumerate(self.h.levels):
+                self._insert(con, self.layers[k], _LEVEL_FIELDS, self._level_rows(k, level, srs_id[k]),
+                             int(self.offsets[k]) + 1, level.n_triangles)
+            self._insert(con, "points", _POINT_FIELDS, self._point_rows(srs_id[-1]), 1, self.h.n_points)
+        finally:
+            con.close()
+
+    def _tick(self, rows):
+        if self.is_cancelled():
+            raise Cancelled()
+        self.done += rows
+        self.progress(min(self.done / self.total, 0.999))
+
+    # -- OGR: file, layers, fields, SRS, empty spatial indexes, the small tables ---------
+
+    def _create_schema(self):
+        ds = _ogr_call(ogr.GetDriverByName("GPKG").CreateDataSource, self.tmp)
+        try:
+            self._fill_schema(ds)
+        finally:
+            # Closed before sqlite3 opens the file, or before a failed one is removed (which
+            # Windows refuses while it is open). Close() since GDAL 3.8, when layers hold
+            # their dataset; before, dropping the last reference closes it.
+            if hasattr(ds, "Close"):
+                ds.Close()
+            ds = None
+
+    def _fill_schema(self, ds):
+        h, dem = self.h, self.dem
+        srs = None
+        if dem.crs_wkt:
+            srs = osr.SpatialReference()
+            if srs.ImportFromWkt(dem.crs_wkt) != 0:
+                raise InputError(f"{dem.name}: its CRS cannot be parsed, expected WKT")
+        options = ["SPATIAL_INDEX=NO", f"GEOMETRY_NAME={GEOMETRY_COLUMN}", "FID=fid"]
+        n = len(h.levels)
+        for k, level in enumerate(h.levels, 1):
+            layer = _ogr_call(ds.CreateLayer, f"level_{k}", srs, ogr.wkbPolygon25D,
+                              options + [f"DESCRIPTION=level {k} of {n}: tolerance {level.tolerance:g}"])
+            _add_fields(layer, _LEVEL_FIELDS)
+        layer = _ogr_call(ds.CreateLayer, "points", srs, ogr.wkbPoint25D,
+                          options + ["DESCRIPTION=points of the triangulation; level L uses pt_id 1..n_points"])
+        _add_fields(layer, _POINT_FIELDS)
+        # GDAL makes each spatial index (R*tree, triggers, extension row) while the
+        # table is empty, which is instant; _bulk_rtree() fills it after the inserts.
+        for name in self.layers + ["points"]:
+            _ogr_sql(ds, f"SELECT CreateSpatialIndex('{name}', '{GEOMETRY_COLUMN}')")
+
+        table = _ogr_call(ds.CreateLayer, "levels", None, ogr.wkbNone, ["FID=fid", "DESCRIPTION=one row per level"])
+        _add_fields(table, _LEVELS_FIELDS)
+        for k, level in enumerate(h.levels, 1):
+            _add_row(table, dict(level=k, tolerance=float(level.tolerance), n_points=int(level.n_points),
+                                 n_triangles=int(level.n_triangles), max_error=float(level.error),
+                                 rmse=float(level.rmse), mean_sliver=float(level.mean_sliver),
+                                 mean_children=float(level.mean_children), met=int(bool(level.met))))
+        table = _ogr_call(ds.CreateLayer, "header", None, ogr.wkbNone, ["FID=fid", "DESCRIPTION=header record"])
+        _add_fields(table, _HEADER_FIELDS)
+        ox, oy = dem.post_xy(dem.shape[0] - 1, 0)
+        z = self.z
+        _add_row(table, dict(origin_x=float(ox), origin_y=float(oy), spacing_x=float(dem.spacing[0]),
+                             spacing_y=float(dem.spacing[1]), rows=int(h.shape[0]), cols=int(h.shape[1]),
+                             z_min=float(z.min()) if len(z) else None, z_max=float(z.max()) if len(z) else None,
+                             n_levels=n, crs=dem.crs_wkt or "", method=str(h.method),
+                             options=json.dumps(h.options, sort_keys=True, default=_json_default),
+                             source=dem.name, version=plugin_version()))
+        self._write_styles(ds)
+
+    def _write_styles(self, ds):
+        rows = []
+        for name in self.layers + ["points"]:
+            # An exact name wins over a pattern; otherwise the first pattern that matches.
+            qml = self.styles.get(name)
+            if qml is None:
+                qml = next((q for pattern, q in self.styles.items() if fnmatch.fnmatchcase(name, pattern)), None)
+            if qml:
+                rows.append((name, qml))
+        if not rows:
+            return
+        table = _ogr_call(ds.CreateLayer, "layer_styles", None, ogr.wkbNone, ["FID=id"])
+        for name, kind, width in _STYLE_FIELDS:
+            field = ogr.FieldDefn(name, kind)
+            field.SetWidth(width)
+            if name == "useAsDefault":
+                field.SetSubType(ogr.OFSTBoolean)
+            _ogr_ok(table.CreateField(field), f"field {name}")
+        now = datetime.datetime.now(datetime.timezone.utc)
+        for name, qml in rows:
+            feature = ogr.Feature(table.GetLayerDefn())
+            for key, value in dict(f_table_catalog="", f_table_schema="", f_table_name=name,
+                                   f_geometry_column=GEOMETRY_COLUMN, styleName=name, styleQML=qml,
+                                   styleSLD="", useAsDefault=1, description="aht default style",
+                                   owner="", ui="").items():
+                feature.SetField(key, value)
+            feature.SetField("update_time", now.year, now.month, now.day, now.hour, now.minute,
+                             float(now.second), 100)
+            _ogr_ok(table.CreateFeature(feature), "style row")
+
+    # -- sqlite3: the bulk rows and their R*tree -----------------------------------------
+
+    def _insert(self, con, table, fields, chunks, first_id, n):
+        columns = ", ".join(name for name, _ in fields)
+        sql = (f'INSERT INTO "{table}" (fid, {GEOMETRY_COLUMN}, {columns}) '
+               f'VALUES ({", ".join("?" * (len(fields) + 2))})')
+        # GDAL's triggers would run once per row (feature count) or call SQL functions
+        # plain sqlite3 lacks (R*tree): drop them, do their work in bulk, put them back.
+        triggers = con.execute("SELECT name, sql FROM sqlite_master WHERE type = 'trigger' AND tbl_name = ?",
+                               (table,)).fetchall()
+        boxes = np.empty((n, 4))
+        con.execute("BEGIN")
+        for name, _ in triggers:
+            con.execute(f'DROP TRIGGER "{name}"')
+        done = 0
+        for rows, box in chunks:
+            con.executemany(sql, rows)
+            boxes[done:done + len(box)] = box
+            done += len(box)
+            self._tick(len(box))
+        _bulk_rtree(con, f"rtree_{table}_{GEOMETRY_COLUMN}", first_id, boxes)
+        self._tick(n * _INDEX_SHARE)
+        for _, trigger in triggers:
+            con.execute(trigger)
+        extent = ((float(boxes[:, 0].min()), float(boxes[:, 2].min()), float(boxes[:, 1].max()),
+                   float(boxes[:, 3].max())) if n else (None,) * 4)
+        con.execute("UPDATE gpkg_ogr_contents SET feature_count = ? WHERE lower(table_name) = lower(?)", (n, table))
+        con.execute("UPDATE gpkg_contents SET min_x = ?, min_y = ?, max_x = ?, max_y = ?, "
+                    "last_change = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') WHERE table_name = ?", (*extent, table))
+        con.execute("COMMIT")
+
+    def _level_rows(self, k, level, srs_id):
+        """(rows, boxes) per chunk of level k's triangles (k 0-based); boxes: minx, maxx, miny, maxy."""
+        first = int(self.offsets[k])
+        above = int(self.offsets[k - 1]) if k else 0
+        names = np.array(SPLIT_NAMES, dtype=object)
+        n = level.n_triangles
+        for start in range(0, n, CHUNK):
+            stop = min(start + CHUNK, n)
+            t = np.asarray(level.triangles[start:stop], np.int64)
+            x, y = self.x[t], self.y[t]
+            box = np.stack([x.min(1), x.max(1), y.min(1), y.max(1)], axis=1)
+            blobs = _triangle_blobs(x, y, self.z[t], box, srs_id)
+            ids = np.arange(first + start + 1, first + stop + 1).tolist()
+            parent = [None] * (stop - start) if k == 0 else _ids(level.parent[start:stop], above)
+            nbr = np.asarray(level.neighbours[start:stop])
+            v = (t + 1).T.tolist()
+            rows = zip(ids, blobs, ids, parent, _ids(nbr[:, 0], first), _ids(nbr[:, 1], first),
+                       _ids(nbr[:, 2], first), v[0], v[1], v[2],
+                       np.asarray(level.max_error[start:stop], np.float64).tolist(),
+                       np.asarray(level.sliver[start:stop], np.float64).tolist(),
+                       names[np.asarray(level.split[start:stop], np.intp)].tolist())
+            yield rows, box
+
+    def _point_rows(self, srs_id):
+        h = self.h
+        for start in range(0, h.n_points, CHUNK):
+            stop = min(start + CHUNK, h.n_points)
+            x, y = self.x[start:stop], self.y[start:stop]
+            record = np.zeros(stop - start, _POINT)
+            record["gp"], record["flags"], record["srs_id"] = b"GP", 0x01, srs_id
+            record["order"], record["type"] = 1, _WKB_POINT_Z
+            record["xyz"] = np.stack([x, y, self.z[start:stop]], axis=1)
+            ids = np.arange(start + 1, stop + 1).tolist()
+            rows = zip(ids, _split(record), ids, h.point_row[start:stop].tolist(), h.point_col[start:stop].tolist(),
+                       h.point_level[start:stop].tolist(), h.point_filled[start:stop].astype(np.int8).tolist())
+            yield rows, np.stack([x, x, y, y], axis=1)
+
+
+_INDEX_SHARE = 0.25  # building an R*tree in bulk costs about a quarter of inserting its rows (measured)
+
+
+def _bulk_rtree(con, rtree, first_id, boxes):
+    """Fill the empty SQLite R*tree `rtree` with the entries first_id, first_id + 1, ... and their
+    boxes (minx, maxx, miny, maxy).
+
+    SQLite inserts into an R*tree one entry at a time (~10 us each, most of the
+    write); this packs the tree bottom-up instead (Sort-Tile-Recursive) and
+    writes its three shadow tables directly, in SQLite's own format: node blobs
+    of big-endian [depth (root only), cell count, cells of (i64 id, f32 box)],
+    nodeno 1 the root; %_rowid maps an entry to its leaf, %_parent a node to its
+    parent. Boxes are rounded outwards to float32 exactly as SQLite rounds them.
+    """
+    n = len(boxes)
+    if n == 0:
+        return
+    node_size = con.execute(f'SELECT length(data) FROM "{rtree}_node" WHERE nodeno = 1').fetchone()[0]
+    per_node = (node_size - 4) // 24
+    cell = np.dtype([("id", ">i8"), ("box", ">f4", 4)])
+    node = np.dtype({"names": ["depth", "count", "cells"], "formats": [">u2", ">u2", (cell, per_node)],
+                     "offsets": [0, 2, 4], "itemsize": node_size})
+    # SQLite's rtreeValueDown / rtreeValueUp, bit for bit: where float32 rounding moved a
+    # bound inwards, scale the double outwards by one float32 epsilon and round again.
+    towards, away = 1.0 - 2.0 ** -23, 1.0 + 2.0 ** -23
+    box = np.empty((n, 4), np.float32)
+    for j, down in enumerate((True, False, True, False)):
+        d = boxes[:, j]
+        f = d.astype(np.float32)
+        inwards = f > d if down else f < d
+        factor = np.where(d < 0, away, towards) if down else np.where(d < 0, towards, away)
+        box[:, j] = np.where(inwards, (d * factor).astype(np.float32), f)
+
+    # Bottom-up: group each tier's entries into nodes, which are the entries of the tier above.
+    tiers = []  # leaves first: (entries as 0-based numbers within their tier, in node order; boxes; nodes)
+    entries = np.arange(n, dtype=np.int64)
+    while True:
+        order = _str_order((box[:, 0] + box[:, 1]) / 2, (box[:, 2] + box[:, 3]) / 2, per_node)
+        entries, box = entries[order], box[order]
+        nodes = -(-len(entries) // per_node)
+        starts = np.arange(nodes) * per_node
+        tiers.append((entries, box, nodes))
+        if nodes == 1:
+            break
+        box = np.stack([np.minimum.reduceat(box[:, 0], starts), np.maximum.reduceat(box[:, 1], starts),
+                        np.minimum.reduceat(box[:, 2], starts), np.maximum.reduceat(box[:, 3], starts)], 1)
+        entries = np.arange(nodes, dtype=np.int64)
+
+    # Number the nodes from the root (1) down, tier by tier.
+    first, number = [0] * len(tiers), 1
+    for t in range(len(tiers) - 1, -1, -1):
+        first[t], number = number, number + tiers[t][2]
+    for table in ("node", "rowid", "parent"):
+        con.execute(f'DELETE FROM "{rtree}_{table}"')
+    for t, (entries, box, nodes) in enumerate(tiers):
+        base = first_id if t == 0 else first[t - 1]  # what the entries' numbers are relative to
+        slot = np.arange(len(entries))
+        record = np.zeros(nodes, node)
+        record["count"] = np.bincount(slot // per_node, minlength=nodes)
+        record["cells"]["id"][slot // per_node, slot % per_node] = entries + base
+        record["cells"]["box"][slot // per_node, slot % per_node] = box
+        if t == len(tiers) - 1:
+            record["depth"][0] = len(tiers) - 1
+        con.executemany(f'INSERT INTO "{rtree}_node" (nodeno, data) VALUES (?, ?)',
+                        zip(range(first[t], first[t] + nodes), _split(record)))
+        owner = np.empty(len(entries), np.int64)
+        owner[entries] = slot // per_node + first[t]
+        # One statement for all the pairs: json_each() is ~4x faster than executemany().
+        con.execute(f'INSERT INTO "{rtree}_{"rowid" if t == 0 else "parent"}" '
+                    f'SELECT key + ?, value FROM json_each(?)', (base, json.dumps(owner.tolist())))
+
+
+def _str_order(cx, cy, per_node):
+    """Sort-Tile-Recursive order: vertical slabs by x holding whole nodes, each sorted by y."""
+    n = len(cx)
+    nodes = -(-n // per_node)
+    slab_nodes = -(-nodes // max(1, int(np.ceil(np.sqrt(nodes)))))
+    slab = np.empty(n, np.int64)
+    slab[np.argsort(cx, kind="stable")] = np.arange(n) // (slab_nodes * per_node)
+    return np.lexsort((cy, slab))
+
+
+def _triangle_blobs(x, y, z, box, srs_id):
+    """GeoPackage blobs of POLYGON Z triangles from (n, 3) vertex coordinates and their boxes."""
+    record = np.zeros(len(x), _TRIANGLE)
+    record["gp"], record["flags"], record["srs_id"] = b"GP", 0x03, srs_id
+    record["envelope"] = box
+    record["order"], record["type"], record["rings"], record["count"] = 1, _WKB_POLYGON_Z, 1, 4
+    xyz = record["xyz"]
+    xyz[:, :3, 0], xyz[:, :3, 1], xyz[:, :3, 2] = x, y, z
+    xyz[:, 3] = xyz[:, 0]  # the ring is closed
+    return _split(record)
+
+
+def _split(record):
+    """One bytes object per record."""
+    data, size = record.tobytes(), record.dtype.itemsize
+    return [data[i:i + size] for i in range(0, len(data), size)]
+
+
+def _ids(index, offset):
+    """0-based indices into a level whose first tri_id is offset + 1; -1 -> NULL."""
+    index = np.asarray(index, np.int64)
+    ids = index + (offset + 1)
+    if (index >= 0).all():
+        return ids.tolist()
+    ids = ids.astype(object)
+    ids[index < 0] = None
+    return ids.tolist()
+
+
+def _default_styles():
+    styles = {}
+    for pattern, file in (("level_*", "level.qml"), ("points", "points.qml")):
+        path = os.path.join(os.path.dirname(_PACKAGE), "resources", file)
+        if os.path.isfile(path):
+            with open(path, encoding="utf-8") as f:
+                styles[pattern] = f.read()
+    return styles
+
+
+def _add_fields(layer, fields):
+    for name, kind in fields:
+        field = ogr.FieldDefn(name, kind)
+        if name in ("tri_id", "v1", "v2", "v3", "pt_id", "level"):
+            field.SetNullable(False)
+        _ogr_ok(layer.CreateField(field), f"field {name}")
+
+
+def _add_row(table, values):
+    feature = ogr.Feature(table.GetLayerDefn())
+    for key, value in values.items():
+        if value is None:
+            feature.SetFieldNull(key)
+        else:
+            feature.SetField(key, value)
+    _ogr_ok(table.CreateFeature(feature), f"row of {table.GetName()}")
+
+
+def _ogr_call(fn, *args):
+    """GDAL returns None on failure unless the host enabled exceptions; both end here."""
+    gdal.ErrorReset()
+    result = fn(*args)
+    if result is None:
+        raise OSError(f"GDAL: {gdal.GetLastErrorMsg() or 'failed'}")
+    return result
+
+
+def _ogr_sql(ds, sql):
+    gdal.ErrorReset()
+    result = ds.ExecuteSQL(sql)
+    if result is not None:
+        ds.ReleaseResultSet(result)
+    if gdal.GetLastErrorType() >= gdal.CE_Failure:
+        raise OSError(f"GDAL: {sql}: {gdal.GetLastErrorMsg()}")
+
+
+def _ogr_ok(err, what):
+    if err != 0:
+        raise OSError(f"GDAL: cannot write {what}: {gdal.GetLastErrorMsg() or f'error {err}'}")
+
+
+def _json_default(value):
+    """numpy values in Hierarchy.options become plain JSON; anything else its text."""
+    if isinstance(value, (np.generic, np.ndarray)):
+        return value.tolist()
+    return str(value)
+
+
+def _uri_path(path):
+    from urllib.request import pathname2url
+    return pathname2url(os.path.abspath(path))
+
+
+# -- reading -----------------------------------------------------------------------------
+
+def _read(con):
+    header = con.execute("SELECT rows, cols, spacing_x, spacing_y, n_levels, method, options FROM header").fetchone()
+    if header is None:
+        raise sqlite3.DatabaseError("the header table is empty")
+    rows, cols, sx, sy, n_levels, method, options = header
+    points = con.execute("SELECT pt_id, row, col, level, filled FROM points ORDER BY pt_id").fetchall()
+    points = np.array(points, np.int64).reshape(-1, 5)
+    if (points[:, 0] != np.arange(1, len(points) + 1)).any():
+        raise sqlite3.DatabaseError("points.pt_id is not 1..n")
+    blobs = [b for (b,) in con.execute(f"SELECT {GEOMETRY_COLUMN} FROM points ORDER BY pt_id")]
+    stats = {r[0]: r[1:] for r in con.execute(
+        "SELECT level, tolerance, n_points, max_error, rmse, met, mean_children FROM levels")}
+    split = "CASE split " + " ".join(f"WHEN '{name}' THEN {i}" for i, name in enumerate(SPLIT_NAMES)) + " END"
+    levels, previous_ids = [], None
+    for k in range(1, n_levels + 1):
+        # All numeric (NULL -> 0, never a tri_id), so one float64 array takes it all exactly.
+        data = con.execute(
+            "SELECT tri_id, IFNULL(parent_id, 0), IFNULL(nbr1, 0), IFNULL(nbr2, 0), IFNULL(nbr3, 0), "
+            f"v1, v2, v3, max_error, sliver, {split} FROM level_{k} ORDER BY tri_id").fetchall()
+        data = np.array(data, np.float64).reshape(-1, 11)
+        if np.isnan(data[:, 10]).any():
+            raise sqlite3.DatabaseError(f"level_{k}.split: expected one of {SPLIT_NAMES}")
+        ids = data[:, 0].astype(np.int64)
+        tolerance, n_points, error, rmse, met, mean_children = stats[k]
+        levels.append(Level(
+            tolerance=tolerance,
+            triangles=(data[:, 5:8].astype(np.int64) - 1).astype(np.int32),
+            parent=(_index_of(data[:, 1].astype(np.int64), previous_ids) if k > 1
+                    else np.full(len(data), -1, np.int32)),
+            neighbours=_index_of(data[:, 2:5].astype(np.int64), ids),
+            max_error=data[:, 8].copy(), split=data[:, 10].astype(np.int8), sliver=data[:, 9].copy(),
+            n_points=n_points, error=error, rmse=rmse, met=bool(met),
+            mean_children=float("nan") if mean_children is None else mean_children,
+            passes=0, created=0))
+        previous_ids = ids
+    return Hierarchy(shape=(rows, cols), spacing=(sx, sy), point_row=points[:, 1].astype(np.int32),
+                     point_col=points[:, 2].astype(np.int32), point_z=_point_z(blobs),
+                     point_level=points[:, 3].astype(np.int16), point_filled=points[:, 4].astype(bool),
+                     levels=tuple(levels), method=method, options=json.loads(options or "{}"))
+
+
+def _index_of(ids, level_ids):
+    """tri_ids (0 = NULL) -> 0-based indices into the level holding `level_ids` (sorted); NULL -> -1."""
+    if len(level_ids) and level_ids[-1] - level_ids[0] == len(level_ids) - 1:
+        at = ids - level_ids[0]  # consecutive, as written
+    else:
+        at = np.searchsorted(level_ids, ids)
+    inside = (at >= 0) & (at < len(level_ids))
+    found = inside & (level_ids[np.where(inside, at, 0)] == ids) if len(level_ids) else inside
+    if ((ids > 0) & ~found).any():
+        raise sqlite3.DatabaseError("a parent_id or nbr refers to no triangle of its level")
+    return np.where(found, at, -1).astype(np.int32)
+
+
+def _point_z(blobs):
+    """z of GeoPackage POINT Z blobs, whatever their envelope and byte order."""
+    offsets = [8 + (0, 32, 48, 48, 64)[(b[3] >> 1) & 7] for b in blobs[:1]]
+    if blobs and all(len(b) == len(blobs[0]) and b[3] == blobs[0][3] for b in blobs):
+        at = offsets[0]  # one layout, as written: read every z at once
+        order = "<" if blobs[0][at] == 1 else ">"
+        return np.frombuffer(b"".join(blobs), np.uint8).reshape(len(blobs), -1)[:, at + 21:at + 29] \
+            .copy().view(order + "f8")[:, 0].astype(np.float64)
+    z = np.empty(len(blobs))
+    for i, blob in enumerate(blobs):
+        at = 8 + (0, 32, 48, 48, 64)[(blob[3] >> 1) & 7]
+        z[i] = np.frombuffer(blob, ("<" if blob[at] == 1 else ">") + "f8", 1, at + 21)[0]
+    return z

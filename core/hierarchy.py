@@ -1,0 +1,79 @@
+# SPDX-License-Identifier: GPL-2.0-or-later
+"""The result of a triangulation: plain numpy arrays, nothing else.
+
+Coordinates are grid indices: a point is the DEM post at (row, col), row 0 at
+the top of the raster. Triangles are counter-clockwise on the map (x = col
+to the east, y = -row to the north). Every index is 0-based; the GeoPackage
+writer adds 1 where its schema is 1-based.
+"""
+from dataclasses import dataclass, field
+
+import numpy as np
+
+# Codes of Level.split: the pattern of the paper's Figure 2 that created a
+# triangle ("initial" for the triangles the run started from).
+SPLIT_NAMES = ("initial", "centre", "edge_centre", "edge", "two_edges", "three_edges")
+INITIAL, CENTRE, EDGE_CENTRE, EDGE, TWO_EDGES, THREE_EDGES = range(len(SPLIT_NAMES))
+
+
+@dataclass(frozen=True, eq=False)
+class Level:
+    """One level of detail: a complete TIN within `tolerance` of the DEM."""
+
+    tolerance: float
+    triangles: np.ndarray   # (n, 3) int32: point indices
+    parent: np.ndarray      # (n,) int32: index into the previous level's triangles, -1 on level 1
+    neighbours: np.ndarray  # (n, 3) int32: triangle across edge v0-v1, v1-v2, v2-v0; -1 on the border
+    max_error: np.ndarray   # (n,) float64: largest |DEM - TIN| over the valid posts the triangle holds
+    split: np.ndarray       # (n,) int8: SPLIT_NAMES code of the pattern that created the triangle
+    sliver: np.ndarray      # (n,) float64: perimeter^2 / area in ground units, 1 for an equilateral triangle
+    n_points: int           # the level uses exactly points 0 .. n_points - 1
+    error: float            # largest error over the level's valid posts
+    rmse: float             # root mean square error over the level's valid posts
+    met: bool               # False when the triangle cap stopped the level before its tolerance held
+    mean_children: float    # triangles of this level per triangle of the level above (or of the start)
+    passes: int             # split passes the level took
+    created: int            # triangles created by those passes, intermediate ones included
+
+    @property
+    def n_triangles(self):
+        return len(self.triangles)
+
+    @property
+    def mean_sliver(self):
+        return float(self.sliver.mean()) if len(self.sliver) else 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class Hierarchy:
+    """Levels of detail, coarsest first, over one shared, level-ordered point list."""
+
+    shape: tuple            # (rows, cols) of the DEM grid
+    spacing: tuple          # (x, y) post spacing in ground units (metres for a geographic DEM)
+    point_row: np.ndarray   # (m,) int32
+    point_col: np.ndarray   # (m,) int32
+    point_z: np.ndarray     # (m,) float64: DEM height, or the filled height where `point_filled`
+    point_level: np.ndarray  # (m,) int16: first level (1-based) whose triangles use the point
+    point_filled: np.ndarray  # (m,) bool: the post is nodata and its z was filled from valid neighbours
+    levels: tuple           # of Level, level 1 (the coarsest) first
+    method: str             # "adaptive" or "defloriani"
+    options: dict = field(default_factory=dict)
+    initial_triangles: int = 0  # triangles of the starting triangulation that hold valid posts
+
+    @property
+    def n_points(self):
+        return len(self.point_row)
+
+    @property
+    def total_triangles(self):
+        """Triangles stored in the hierarchy: every level counted (the paper's Table 3)."""
+        return sum(level.n_triangles for level in self.levels)
+
+    @property
+    def mean_children(self):
+        """Average children per parent over the whole tree (the paper's Table 2)."""
+        if len(self.levels) < 2:
+            return float("nan")
+        children = sum(level.n_triangles for level in self.levels[1:])
+        parents = sum(level.n_triangles for level in self.levels[:-1])
+        return children / parents

@@ -1,0 +1,138 @@
+# SPDX-License-Identifier: GPL-2.0-or-later
+"""What the engine accepts: checked elevation grid, tolerances, starting triangulation."""
+import numpy as np
+
+from .errors import InputError
+from .raster_stats import orient
+
+MAX_LEVELS = 16
+# Above this no height is real in any unit; such values are undeclared nodata.
+ABSURD_HEIGHT = 1e9
+
+
+def checked_grid(z, valid, spacing):
+    z = np.asarray(z)
+    if z.ndim != 2:
+        raise InputError(f"elevation: expected a 2-D array (rows x cols), got {z.ndim} dimension(s)")
+    if z.shape[0] < 2 or z.shape[1] < 2:
+        raise InputError(f"elevation: expected at least 2 x 2 posts, got {z.shape[0]} x {z.shape[1]}: "
+                         "no triangle can be made")
+    if not np.issubdtype(z.dtype, np.number) or np.issubdtype(z.dtype, np.complexfloating):
+        raise InputError(f"elevation: expected real numbers, got dtype {z.dtype}")
+    z = z.astype(np.float64)
+    ok = ~np.isnan(z)
+    if valid is not None:
+        valid = np.asarray(valid, dtype=bool)
+        if valid.shape != z.shape:
+            raise InputError(f"valid: expected the shape of the elevation {z.shape}, got {valid.shape}")
+        ok &= valid
+    if not ok.any():
+        raise InputError("elevation: every post is nodata; nothing to triangulate")
+    bad = ok & ~np.isfinite(z)
+    huge = ok & (np.abs(np.where(np.isfinite(z), z, 0)) > ABSURD_HEIGHT)
+    if bad.any() or huge.any():
+        at = np.argwhere(bad | huge)[0]
+        raise InputError(f"elevation: post (row {at[0]}, col {at[1]}) holds {z[at[0], at[1]]:g}, not a height; "
+                         "it is probably an undeclared nodata value: declare it as the band's nodata "
+                         "(e.g. gdal_translate -a_nodata VALUE, or the layer's Transparency properties in QGIS)")
+    try:
+        sx, sy = (float(s) for s in spacing)
+    except (TypeError, ValueError):
+        raise InputError(f"spacing: expected two numbers (x, y), got {spacing!r}") from None
+    if not (np.isfinite(sx) and np.isfinite(sy) and sx > 0 and sy > 0):
+        raise InputError(f"spacing: expected two positive numbers, got ({sx:g}, {sy:g})")
+    return z, ok, (sx, sy)
+
+
+def checked_tolerances(tolerances):
+    try:
+        values = [float(t) for t in tolerances]
+    except (TypeError, ValueError):
+        raise InputError(f"tolerances: expected numbers, got {tolerances!r}") from None
+    if not values:
+        raise InputError("tolerances: expected at least one tolerance, got none")
+    if len(values) > MAX_LEVELS:
+        raise InputError(f"tolerances: expected at most {MAX_LEVELS} levels, got {len(values)}")
+    for t in values:
+        if not (np.isfinite(t) and t > 0):
+            raise InputError(f"tolerances: expected positive numbers, got {t:g}")
+    for a, b in zip(values, values[1:]):
+        if not b < a:
+            raise InputError(f"tolerances: expected strictly decreasing values (coarsest first), got {a:g} then {b:g}")
+    return tuple(values)
+
+
+def initial_triangulation(grid, initial):
+    """(points (n, 2) int64 row/col, triangles (m, 3) int64 counter-clockwise)."""
+    if initial is None:
+        r, c = grid.rows - 1, grid.cols - 1
+        points = np.array([[0, 0], [r, 0], [r, c], [0, c]], np.int64)
+        return points, np.array([[0, 1, 2], [0, 2, 3]], np.int64)
+    try:
+        points, triangles = initial
+        points = np.asarray(points)
+        triangles = np.asarray(triangles)
+    except (TypeError, ValueError):
+        raise InputError("initial: expected (points, triangles)") from None
+    if points.ndim != 2 or points.shape[1] != 2 or len(points) < 3:
+        raise InputError(f"initial points: expected an (n >= 3, 2) array of (row, col), got shape {points.shape}")
+    if triangles.ndim != 2 or triangles.shape[1] != 3 or len(triangles) < 1:
+        raise InputError(f"initial triangles: expected an (m >= 1, 3) array of point indices, got shape {triangles.shape}")
+    if not (np.issubdtype(points.dtype, np.integer) and np.issubdtype(triangles.dtype, np.integer)):
+        raise InputError("initial: expected integer posts and indices (vertices are DEM posts)")
+    points, triangles = points.astype(np.int64), triangles.astype(np.int64)
+    if (points < 0).any() or (points[:, 0] >= grid.rows).any() or (points[:, 1] >= grid.cols).any():
+        raise InputError(f"initial points: expected posts inside the {grid.rows} x {grid.cols} grid")
+    if len(np.unique(points, axis=0)) != len(points):
+        raise InputError("initial points: expected distinct posts, got duplicates")
+    if (triangles < 0).any() or (triangles >= len(points)).any():
+        raise InputError(f"initial triangles: expected indices in 0..{len(points) - 1}")
+    R, C = points[triangles, 0], points[triangles, 1]
+    area2 = orient(R[:, 0], C[:, 0], R[:, 1], C[:, 1], R[:, 2], C[:, 2])
+    if (area2 == 0).any():
+        raise InputError(f"initial triangles: triangle {int(np.flatnonzero(area2 == 0)[0])} is degenerate")
+    triangles = np.where((area2 < 0)[:, None], triangles[:, [0, 2, 1]], triangles)
+    check_conforming(points, triangles)
+    return points, triangles
+
+
+def check_conforming(points, triangles):
+    """A given initial triangulation must be a proper one: no overlap, no T-junction."""
+    from shapely.geometry import Polygon
+    from shapely.ops import unary_union
+
+    edges = np.sort(np.stack([triangles, np.roll(triangles, -1, axis=1)], axis=2).reshape(-1, 2), axis=1)
+    keys, uses = np.unique(edges, axis=0, return_counts=True)
+    if (uses > 2).any():
+        raise InputError("initial triangles: an edge is shared by more than two triangles")
+    polygons = [Polygon(points[t][:, ::-1]) for t in triangles]
+    total = sum(p.area for p in polygons)
+    if abs(unary_union(polygons).area - total) > 1e-9 * total:
+        raise InputError("initial triangles: triangles overlap")
+    border = keys[uses == 1]
+    a, b = points[border[:, 0]], points[border[:, 1]]
+    for p in points:
+        on = (orient(a[:, 0], a[:, 1], b[:, 0], b[:, 1], p[0], p[1]) == 0) \
+            & (np.minimum(a[:, 0], b[:, 0]) <= p[0]) & (p[0] <= np.maximum(a[:, 0], b[:, 0])) \
+            & (np.minimum(a[:, 1], b[:, 1]) <= p[1]) & (p[1] <= np.maximum(a[:, 1], b[:, 1])) \
+            & ~((a == p).all(1) | (b == p).all(1))
+        if on.any():
+            raise InputError(f"initial triangles: point (row {p[0]}, col {p[1]}) lies inside another "
+                             "triangle's edge (a T-junction)")
+
+
+def filled_heights(grid, posts):
+    """Heights for vertices on nodata posts, interpolated from valid posts by GDAL."""
+    from osgeo import gdal
+
+    rows, cols = grid.rows, grid.cols
+    ds = gdal.GetDriverByName("MEM").Create("", cols, rows, 2, gdal.GDT_Float64)
+    band, mask = ds.GetRasterBand(1), ds.GetRasterBand(2)
+    band.WriteArray(np.where(grid.valid, grid.z, 0.0).reshape(rows, cols))
+    mask.WriteArray(grid.valid.reshape(rows, cols).astype(np.float64))
+    # Reach every post: a domain corner may sit far inside a void.
+    gdal.FillNodata(band, mask, max(rows, cols) * 2, 0)
+    filled = band.ReadAsArray().ravel()
+    return filled[posts]
+
+

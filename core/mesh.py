@@ -1,0 +1,544 @@
+# SPDX-License-Identifier: GPL-2.0-or-later
+"""The triangulation being refined, as flat arrays, and one level's split passes.
+
+A pass handles every failing triangle at once: region errors -> significant
+split points (shared across edges) -> the patterns of the paper's Figure 2 ->
+children -> neighbours -> the children's region errors (raster_stats).
+"""
+import numpy as np
+
+from . import hierarchy as H
+from .errors import Cancelled
+from .inputs import filled_heights
+from .raster_stats import orient, triangle_stats
+
+# Pattern kinds. Children are triples of columns of [v0, v1, v2, p0, p1, p2, c]:
+# v the corners, p_k the split point of edge v_k-v_k+1, c the centre point; the
+# triangle is first rotated so that its split edges come first.
+NONE, CENTRE, EDGE_CENTRE, EDGE, TWO_A, TWO_B, THREE = range(7)
+TEMPLATES = {
+    CENTRE: ((0, 1, 6), (1, 2, 6), (2, 0, 6)),
+    EDGE_CENTRE: ((0, 3, 6), (3, 1, 6), (1, 2, 6), (2, 0, 6)),
+    EDGE: ((0, 3, 2), (3, 1, 2)),
+    TWO_A: ((3, 1, 4), (0, 3, 4), (0, 4, 2)),  # the quadrilateral cut along v0-p1
+    TWO_B: ((3, 1, 4), (3, 4, 2), (0, 3, 2)),  # ... or along p0-v2
+    THREE: ((0, 3, 5), (3, 1, 4), (5, 4, 2), (3, 4, 5)),
+}
+SPLIT_CODE = np.array([H.INITIAL, H.CENTRE, H.EDGE_CENTRE, H.EDGE, H.TWO_EDGES, H.TWO_EDGES, H.THREE_EDGES], np.int8)
+N_CHILDREN = np.array([0] + [len(TEMPLATES[k]) for k in range(1, 7)])
+
+
+def _link_tables():
+    """For each template, what lies across each child edge: a sibling's edge, or a
+    piece of the parent's edge j (half 0: from v_j, or all of it; half 1: to v_j+1)."""
+    outer = {(0, 1): (0, 0), (0, 3): (0, 0), (3, 1): (0, 1), (1, 2): (1, 0), (1, 4): (1, 0), (4, 2): (1, 1),
+             (2, 0): (2, 0), (2, 5): (2, 0), (5, 0): (2, 1)}
+    tables = {}
+    for kind, tpl in TEMPLATES.items():
+        edges = [((a, b), (b, d), (d, a)) for a, b, d in tpl]
+        sib = np.full((len(tpl), 3, 2), -1)
+        out = np.full((len(tpl), 3, 2), -1)
+        for c, child in enumerate(edges):
+            for e, (u, v) in enumerate(child):
+                if (u, v) in outer:
+                    out[c, e] = outer[(u, v)]
+                else:
+                    sib[c, e] = next((c2, e2) for c2, other in enumerate(edges) for e2, uv in enumerate(other)
+                                     if uv == (v, u))
+        tables[kind] = (sib, out)
+    return tables
+
+
+LINKS = _link_tables()
+
+
+class Mesh:
+    """Triangles as flat arrays; `live` lists the ids of the current triangulation."""
+
+    def __init__(self, grid, method, significance, fraction, centre, is_cancelled):
+        self.grid = grid
+        self.defloriani = method == "defloriani"
+        self.percent = significance == "percent"
+        self.fraction = fraction
+        self.centre_edge_rule = centre == "edge" and not self.defloriani
+        self.is_cancelled = is_cancelled
+        self.n_points = self.n_tri = 0
+        self.pr = np.zeros(0, np.int64)
+        self.V = np.zeros((0, 3), np.int32)
+        self._grow_points(64)
+        self._grow_triangles(64)
+        self.slot = np.zeros(0, np.int32)
+
+    # -- storage ---------------------------------------------------------------
+    def _grow_points(self, need):
+        cap = max(need, 2 * len(self.pr))
+        for name, dtype in (("pr", np.int64), ("pc", np.int64), ("pz", np.float64), ("pfilled", bool)):
+            a = np.zeros(cap, dtype)
+            if self.n_points:
+                a[:self.n_points] = getattr(self, name)[:self.n_points]
+            setattr(self, name, a)
+
+    def _fields(self):
+        return (("V", (3,), np.int32, 0), ("N", (3,), np.int32, -1), ("NE", (3,), np.int8, 0),
+                ("err", (4,), np.float64, -1.0), ("arg", (4,), self.grid.post, -1), ("sse", (), np.float64, 0.0),
+                ("cnt", (), np.int32, 0), ("nvalid", (), np.int32, 0), ("anc", (), np.int32, -1),
+                ("code", (), np.int8, H.INITIAL))
+
+    def _grow_triangles(self, need):
+        cap = max(need, len(self.V) * 3 // 2)
+        for name, shape, dtype, fill in self._fields():
+            a = np.full((cap,) + shape, fill, dtype)
+            if self.n_tri:
+                a[:self.n_tri] = getattr(self, name)[:self.n_tri]
+            setattr(self, name, a)
+
+    def release_triangles(self):
+        for name, *_ in self._fields():
+            setattr(self, name, None)
+        self.slot = None
+
+    def add_points(self, rows, cols, z, filled):
+        n = len(rows)
+        if self.n_points + n > len(self.pr):
+            self._grow_points(self.n_points + n)
+        sl = slice(self.n_points, self.n_points + n)
+        self.pr[sl], self.pc[sl], self.pz[sl], self.pfilled[sl] = rows, cols, z, filled
+        self.n_points += n
+        return np.arange(sl.start, sl.stop)
+
+    def add_triangles(self, n):
+        if self.n_tri + n > len(self.V):
+            self._grow_triangles(self.n_tri + n)
+        self.n_tri += n
+        return np.arange(self.n_tri - n, self.n_tri)
+
+    def compact(self):
+        """Forget dead (intermediate) triangles, renumbering the live ones 0..n-1 in order."""
+        live = self.live
+        new_id = np.full(self.n_tri, -1, np.int32)
+        new_id[live] = np.arange(len(live))
+        for name, *_ in self._fields():
+            a = getattr(self, name)
+            a[:len(live)] = a[live]
+        n = self.N[:len(live)]
+        n[...] = np.where(n >= 0, new_id[np.maximum(n, 0)], -1)
+        self.n_tri = len(live)
+        self.live = np.arange(len(live))
+        return new_id
+
+    def slots(self, ids):
+        """Scratch map from triangle id to position in `ids` (stale entries elsewhere)."""
+        if len(self.slot) < self.n_tri:
+            self.slot = np.zeros(max(self.n_tri, 2 * len(self.slot)), np.int32)
+        self.slot[ids] = np.arange(len(ids))
+        return self.slot
+
+    def position_in(self, ids, tri):
+        """Position of each triangle `tri` in `ids` (-1: not there); `slots(ids)` must be current."""
+        pos = np.clip(self.slot[np.maximum(tri, 0)], 0, max(len(ids) - 1, 0))
+        return np.where((tri >= 0) & (len(ids) > 0) & (ids[pos] == tri), pos, -1)
+
+    # -- set-up ----------------------------------------------------------------
+    def start(self, points, triangles):
+        g = self.grid
+        post = points[:, 0] * g.cols + points[:, 1]
+        filled = ~g.valid[post]
+        z = g.z[post].copy()
+        if filled.any():
+            z[filled] = filled_heights(g, post[filled])
+        self.add_points(points[:, 0], points[:, 1], z, filled)
+        ids = self.add_triangles(len(triangles))
+        self.V[ids] = triangles
+        self.live = ids
+        self._link_by_sorting(ids)
+        self.measure(ids)
+        self.initial_kept = int((self.nvalid[ids] > 0).sum())
+        self.begin_level()
+
+    def _link_by_sorting(self, ids):
+        """Neighbours of a whole triangulation, by matching the vertex pairs of its edges."""
+        tri, edge = np.repeat(ids, 3), np.tile(np.arange(3), len(ids))
+        u, v = self.V[tri, edge].astype(np.int64), self.V[tri, (edge + 1) % 3].astype(np.int64)
+        key = np.minimum(u, v) * self.n_points + np.maximum(u, v)
+        order = np.argsort(key, kind="stable")
+        key, tri, edge = key[order], tri[order], edge[order]
+        pair = np.flatnonzero(key[1:] == key[:-1])
+        self.N[tri, edge] = -1
+        for a, b in ((pair, pair + 1), (pair + 1, pair)):
+            self.N[tri[a], edge[a]] = tri[b]
+            self.NE[tri[a], edge[a]] = edge[b]
+
+    def begin_level(self):
+        live = self.live
+        self.anc[live] = np.arange(len(live))
+        self.start_R = self.pr[self.V[live]]
+        self.start_C = self.pc[self.V[live]]
+
+    def measure(self, ids, full=False):
+        for lo in range(0, len(ids), 1 << 16):  # bounds the per-triangle temporaries
+            part = ids[lo:lo + (1 << 16)]
+            V = self.V[part]
+            R, C, Z = self.pr[V], self.pc[V], self.pz[V]
+            border = self.N[part] < 0
+            exact = border | self.defloriani
+            # Each shared edge is owned, for the RMSE, by the side that runs it "forward".
+            R1, C1 = np.roll(R, -1, axis=1), np.roll(C, -1, axis=1)
+            own = border | (R < R1) | ((R == R1) & (C < C1))
+            e, a, sse, cnt, nvalid = triangle_stats(self.grid, R, C, Z, exact, own, self.is_cancelled, full)
+            self.err[part], self.arg[part], self.sse[part], self.cnt[part], self.nvalid[part] = e, a, sse, cnt, nvalid
+
+    def twice_area(self, ids):
+        V = self.V[ids]
+        R, C = self.pr[V], self.pc[V]
+        return orient(R[:, 0], C[:, 0], R[:, 1], C[:, 1], R[:, 2], C[:, 2])
+
+    # -- one level -------------------------------------------------------------
+    def refine(self, tol, cap, progress):
+        """Split until every triangle is within `tol`, or until the cap stops the level.
+
+        Returns the level as arrays over the live triangles, in order."""
+        passes = created = 0
+        candidates = self.live
+        failing0 = None
+        done = 0.0
+        met = True
+        while True:
+            if self.is_cancelled is not None and self.is_cancelled():
+                raise Cancelled()
+            candidates = self.failing(candidates, tol)
+            state = self.region_errors(candidates)
+            area = int(self.twice_area(candidates).sum())
+            failing0 = failing0 or max(area, 1)
+            done = max(done, 1.0 - area / failing0)
+            progress(done)
+            if len(candidates) == 0:
+                break
+            plan = self.plan(candidates, state, tol)
+            if cap and self.count_after(plan) > cap:
+                met = False
+                plan = self.capped_plan(candidates, state, tol, cap)
+                if plan is None:
+                    break
+            candidates = self.apply(candidates, plan)
+            passes += 1
+            created += int(N_CHILDREN[plan["kind"]].sum())
+            if not met:
+                break
+            if self.n_tri > len(self.live) * 3 // 2 + 4096:  # intermediate triangles pile up
+                new_id = self.compact()
+                candidates = new_id[candidates]
+        snapshot = self.snapshot(tol, met, passes, created)
+        self.compact()
+        self.begin_level()
+        return snapshot
+
+    def failing(self, ids, tol):
+        """Those of `ids` with an error above `tol` in one of their four regions."""
+        err = self.err[ids]
+        nb, ne = self.N[ids], self.NE[ids]
+        across = np.maximum(nb, 0).astype(np.int64) * 4 + 1 + ne
+        e_nb = np.where(nb >= 0, self.err.ravel()[across], -1.0)
+        return ids[np.maximum(err.max(axis=1), e_nb.max(axis=1)) > tol]
+
+    def region_errors(self, ids):
+        """The four region errors of each triangle; an edge's error is over both its sides."""
+        err, arg = self.err[ids], self.arg[ids]
+        nb, ne = self.N[ids].astype(np.int64), self.NE[ids].astype(np.int64)
+        has = nb >= 0
+        across = np.maximum(nb, 0) * 4 + 1 + ne
+        e_nb = np.where(has, self.err.ravel()[across], -1.0)
+        a_nb = np.where(has, self.arg.ravel()[across], -1)
+        e_own, a_own = err[:, 1:], arg[:, 1:]
+        # The same choice seen from either side: larger error, then smaller post index.
+        take = (e_nb > e_own) | ((e_nb == e_own) & (a_nb >= 0) & ((a_own < 0) | (a_nb < a_own)))
+        E = np.where(take, e_nb, e_own)
+        EA = np.where(take, a_nb, a_own).astype(np.int64)
+        emax = np.maximum(err[:, 0], E.max(axis=1))
+        return {"I": err[:, 0], "IA": arg[:, 0].astype(np.int64), "E": E, "EA": EA, "emax": emax, "nb": nb, "ne": ne}
+
+    # -- planning a pass ---------------------------------------------------------
+    def plan(self, ids, s, tol, allowed=None):
+        """Split points and pattern of every failing triangle `ids`, all at once."""
+        g = self.grid
+        m = len(ids)
+        I, E, EA, emax = s["I"], s["E"], s["EA"], s["emax"]
+        if self.defloriani:
+            # One split point: the interior post of largest error; a post on an edge only once
+            # the interior is within the tolerance (edges are otherwise never refined).
+            sig_c = I > tol
+            sig_own = (np.argmax(E, axis=1)[:, None] == np.arange(3)) & ~sig_c[:, None]
+        else:
+            floor = np.maximum(tol, self.fraction * emax)[:, None] if self.percent else tol
+            # Significant above the floor, and never at or below the tolerance.
+            sig_own = (E > tol) & (E >= floor)
+            sig_c = (I > tol) & (I >= (floor[:, 0] if self.percent else tol))
+        sig_own &= EA >= 0
+        self.slots(ids)
+        pos = self.position_in(ids, s["nb"])
+        ne = s["ne"]
+        in_pass = pos >= 0
+        pos_s = np.maximum(pos, 0)
+        # A split point on an edge splits the triangles on both sides; an edge whose
+        # other side is not failing (or not allowed, under a cap) stays whole.
+        sig = sig_own | (in_pass & sig_own[pos_s, ne])
+        sig &= in_pass | (s["nb"] < 0)
+        if allowed is not None:
+            sig &= allowed[:, None] & (allowed[pos_s] | ~in_pass)
+            sig_c = sig_c & allowed
+
+        V = self.V[ids]
+        Rv, Cv = self.pr[V], self.pc[V]
+        w = orient(Rv, Cv, np.roll(Rv, -1, 1), np.roll(Cv, -1, 1), EA // g.cols, EA % g.cols)
+        # A split point off the edge line bends the edge (the paper's "minor bend"); the
+        # bend may leave the level's parent by less than one post spacing, no more.
+        bent = sig & (w != 0)
+        rejected = np.zeros_like(sig)
+        if bent.any():
+            t, k = np.nonzero(bent & (w < 0))
+            anc = self.anc[ids[t]]
+            far = _distance_to_triangles(g, EA[t, k] // g.cols, EA[t, k] % g.cols,
+                                         self.start_R[anc], self.start_C[anc]) >= g.near
+            self._reject(sig, rejected, t[far], k[far], pos_s, ne)
+
+        use_c = self._use_centre(sig, sig_c, I, E)
+        kind, rot = _kinds(sig, use_c)
+        p = {"ids": ids, "Rv": Rv, "Cv": Cv, "EA": EA, "centre_post": s["IA"].copy(), "sig": sig,
+             "kind": kind, "rot": rot}
+        rows = np.arange(m)
+        while True:
+            # Only a bent edge can turn a child over; check those rows (and choose diagonals).
+            bad = self._choose_and_check(p, rows, bent & sig)
+            if not bad.any():
+                break
+            t, k = np.nonzero(bent & sig & bad[:, None])
+            if not np.isin(np.flatnonzero(bad), t).all():
+                raise RuntimeError("internal error: a split with no bent edge turned a triangle over")
+            self._reject(sig, rejected, t, k, pos_s, ne)
+            rows = np.unique(np.concatenate([t, pos_s[t, k][in_pass[t, k]]]))
+            use_c = self._use_centre(sig, sig_c, I, E)
+            kind[rows], rot[rows] = _kinds(sig[rows], use_c[rows])
+
+        if rejected.any():
+            # A triangle left with nothing to split takes a rejected point inside it as its centre.
+            idle = kind == NONE
+            t, k = np.nonzero(rejected & (w > 0) & idle[:, None])
+            if len(t):
+                order = np.lexsort((k, -E[t, k], t))
+                t, k = t[order], k[order]
+                first = np.r_[True, t[1:] != t[:-1]]
+                t, k = t[first], k[first]
+                p["centre_post"][t] = EA[t, k]
+                kind[t], rot[t] = CENTRE, 0
+        return p
+
+    def _reject(self, sig, rejected, t, k, pos_s, ne):
+        for a, b in ((t, k), (pos_s[t, k], ne[t, k])):
+            sig[a, b] = False
+            rejected[a, b] = True
+
+    def _use_centre(self, sig, sig_c, I, E):
+        n_edges = sig.sum(axis=1)
+        if self.centre_edge_rule:
+            # Option 1: with one split edge, the centre must be at least as significant.
+            with_one = sig_c & (I >= np.where(sig, E, -np.inf).max(axis=1))
+        else:
+            with_one = sig_c
+        return np.where(n_edges == 0, sig_c, (n_edges == 1) & with_one)
+
+    def _choose_and_check(self, p, rows, bent):
+        """Pick the diagonal of two-edge splits and flag rows whose children turn over."""
+        kind = p["kind"]
+        bad = np.zeros(len(kind), bool)
+        two = rows[(kind[rows] == TWO_A) | (kind[rows] == TWO_B)]
+        if len(two):
+            # Cut the quadrilateral along the diagonal that leaves the less slivery pair.
+            XR, XC = self._columns(p, two)
+            score = []
+            for k in (TWO_A, TWO_B):
+                r, c = _children(XR, XC, k)
+                ok = (orient(r[..., 0], c[..., 0], r[..., 1], c[..., 1], r[..., 2], c[..., 2]) > 0).all(axis=1)
+                score.append(np.where(ok, sliver(self.grid, r, c).max(axis=1), np.inf))
+            kind[two] = np.where(score[1] < score[0], TWO_B, TWO_A)
+            bad[two[np.isinf(score[0]) & np.isinf(score[1])]] = True
+        check = rows[bent[rows].any(axis=1) & (kind[rows] != NONE)]
+        if len(check):
+            XR, XC = self._columns(p, check)
+            for k in TEMPLATES:
+                sel = np.flatnonzero(kind[check] == k)
+                if len(sel):
+                    r, c = _children(XR[sel], XC[sel], k)
+                    flipped = (orient(r[..., 0], c[..., 0], r[..., 1], c[..., 1], r[..., 2], c[..., 2]) <= 0).any(axis=1)
+                    bad[check[sel[flipped]]] = True
+        return bad
+
+    def _columns(self, p, rows):
+        """Post rows and cols of [v0, v1, v2, p0, p1, p2, c] of `rows`, rotated."""
+        g = self.grid
+        cols = (p["rot"][rows, None] + np.arange(3)) % 3
+        ar = rows[:, None]
+        EA = p["EA"][ar, cols]
+        c = p["centre_post"][rows, None]
+        XR = np.concatenate([p["Rv"][ar, cols], EA // g.cols, c // g.cols], axis=1)
+        XC = np.concatenate([p["Cv"][ar, cols], EA % g.cols, c % g.cols], axis=1)
+        return XR, XC
+
+    def count_after(self, plan):
+        kind = plan["kind"]
+        return len(self.live) - int((kind != NONE).sum()) + int(N_CHILDREN[kind].sum())
+
+    def capped_plan(self, ids, s, tol, cap):
+        """Split only the worst triangles, as many as keep the level within `cap` (None: not one)."""
+        order = np.argsort(-s["emax"], kind="stable")
+        lo, hi, best = 0, len(ids), None  # splitting the `lo` worst fits, the `hi` worst does not
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            allowed = np.zeros(len(ids), bool)
+            allowed[order[:mid]] = True
+            plan = self.plan(ids, s, tol, allowed)
+            if (plan["kind"] != NONE).any() and self.count_after(plan) <= cap:
+                lo, best = mid, plan
+            else:
+                hi = mid
+        return best
+
+    # -- applying a pass ---------------------------------------------------------
+    def apply(self, ids, p):
+        """Make the planned children, link and measure them; returns next pass's candidates."""
+        g = self.grid
+        kind, rot, sig = p["kind"], p["rot"], p["sig"]
+        splitting = kind != NONE
+        self.slots(ids)
+        m = len(ids)
+        # New points: the split points of the split edges (one per edge) and the centres.
+        et, ek = np.nonzero(sig & splitting[:, None])
+        with_centre = (kind == CENTRE) | (kind == EDGE_CENTRE)
+        posts = np.concatenate([p["EA"][et, ek], p["centre_post"][with_centre]])
+        unique, inverse = np.unique(posts, return_inverse=True)
+        if not g.valid[unique].all():
+            raise RuntimeError("internal error: a split point on a nodata post")
+        new = self.add_points(unique // g.cols, unique % g.cols, g.z[unique], False)
+        EP = np.full((m, 3), -1, np.int32)
+        EP[et, ek] = new[inverse[:len(et)]]
+        CP = np.full(m, -1, np.int32)
+        CP[with_centre] = new[inverse[len(et):]]
+
+        # Children, numbered parent by parent.
+        n_children = N_CHILDREN[kind]
+        offset = np.cumsum(n_children) - n_children
+        child_ids = self.add_triangles(int(n_children.sum()))
+        base = child_ids[0] if len(child_ids) else 0
+        cols = (rot[:, None] + np.arange(3)) % 3
+        ar = np.arange(m)[:, None]
+        X = np.concatenate([self.V[ids][ar, cols], EP[ar, cols], CP[:, None]], axis=1)
+        # What each parent edge k (in its own numbering) became: child and child edge, per half.
+        out_child = np.full((m, 3, 2), -1, np.int32)
+        out_edge = np.zeros((m, 3, 2), np.int8)
+        for k, tpl in TEMPLATES.items():
+            sel = np.flatnonzero(kind == k)
+            if not len(sel):
+                continue
+            sib, out = LINKS[k]
+            tpl = np.array(tpl)
+            cid = base + offset[sel, None] + np.arange(len(tpl))  # (s, children)
+            self.V[cid] = X[sel][:, tpl]
+            self.anc[cid] = self.anc[ids[sel]][:, None]
+            self.code[cid] = SPLIT_CODE[k]
+            inner = sib[..., 0] >= 0
+            c, e = np.nonzero(inner)
+            self.N[cid[:, c], e] = cid[:, sib[c, e, 0]]
+            self.NE[cid[:, c], e] = sib[c, e, 1]
+            c, e = np.nonzero(~inner)
+            parent_edge = (rot[sel, None] + out[c, e, 0]) % 3
+            half = np.broadcast_to(out[c, e, 1], parent_edge.shape)
+            rows = np.broadcast_to(sel[:, None], parent_edge.shape)
+            out_child[rows, parent_edge, half] = cid[:, c]
+            out_edge[rows, parent_edge, half] = e
+
+        # Across each parent edge: the border, a split neighbour's children, or an unsplit
+        # neighbour (whose own neighbour entry is updated).
+        t, k = np.nonzero(splitting[:, None] & np.ones((1, 3), bool))
+        nb = self.N[ids[t], k].astype(np.int64)
+        ne = self.NE[ids[t], k].astype(np.int64)
+        j = self.position_in(ids, nb)
+        split_nb = (j >= 0) & splitting[np.maximum(j, 0)]
+        j = np.maximum(j, 0)
+        halves = sig[t, k]
+        for h in (0, 1):
+            here = (out_child[t, k, h] >= 0)
+            ch, ce = out_child[t, k, h], out_edge[t, k, h]
+            # Seen from the other side the edge runs backwards: its halves swap.
+            oh = np.where(halves, 1 - h, 0)
+            across = np.where(split_nb, out_child[j, ne, oh], np.where(nb >= 0, nb, -1))
+            across_e = np.where(split_nb, out_edge[j, ne, oh], ne)
+            self.N[ch[here], ce[here]] = across[here]
+            self.NE[ch[here], ce[here]] = across_e[here]
+        plain = (nb >= 0) & ~split_nb
+        self.N[nb[plain], ne[plain]] = out_child[t[plain], k[plain], 0]
+        self.NE[nb[plain], ne[plain]] = out_edge[t[plain], k[plain], 0]
+
+        self.measure(child_ids)
+        dead = np.zeros(self.n_tri, bool)
+        dead[ids[splitting]] = True
+        self.live = np.concatenate([self.live[~dead[self.live]], child_ids])
+        return np.unique(np.concatenate([ids[~splitting], nb[plain], child_ids]))
+
+    def snapshot(self, tol, met, passes, created):
+        live = self.live
+        unsummed = live[self.cnt[live] < 0]  # large triangles ending the level need their sums
+        if len(unsummed):
+            self.measure(unsummed, full=True)
+        self.slots(live)
+        N = self.N[live]
+        return {
+            "tolerance": tol, "met": met, "passes": passes, "created": created,
+            "V": self.V[live], "parent": self.anc[live], "code": self.code[live],
+            "N": np.where(N >= 0, self.slot[np.maximum(N, 0)], -1).astype(np.int32),
+            "max_error": np.maximum(self.err[live].max(axis=1), 0.0),
+            "sse": self.sse[live], "cnt": self.cnt[live], "nvalid": self.nvalid[live],
+        }
+
+
+def _kinds(sig, use_c):
+    """Pattern of each triangle from its split edges and centre, and its rotation."""
+    n_edges = sig.sum(axis=1)
+    kind = np.select([n_edges == 3, n_edges == 2, (n_edges == 1) & use_c, n_edges == 1, use_c],
+                     [THREE, TWO_A, EDGE_CENTRE, EDGE, CENTRE], NONE).astype(np.int8)
+    # One edge: it comes first; two edges: the unsplit one comes last.
+    rot = np.where(n_edges == 1, np.argmax(sig, axis=1),
+                   np.where(n_edges == 2, (np.argmin(sig, axis=1) + 1) % 3, 0))
+    return kind, rot
+
+
+def _children(XR, XC, kind):
+    tpl = np.array(TEMPLATES[kind])
+    return XR[:, tpl], XC[:, tpl]
+
+
+_EQUILATERAL = 12 * np.sqrt(3)  # perimeter^2 / area of an equilateral triangle, 20.78
+
+
+def sliver(grid, r, c):
+    """perimeter^2 / area in ground units, normalised to 1 for an equilateral triangle."""
+    x, y = c * grid.dx, r * grid.dy
+    perimeter = 0.0
+    for i in range(3):
+        j = (i + 1) % 3
+        perimeter = perimeter + np.sqrt((x[..., j] - x[..., i]) ** 2 + (y[..., j] - y[..., i]) ** 2)
+    area = orient(r[..., 0], c[..., 0], r[..., 1], c[..., 1], r[..., 2], c[..., 2]) * (grid.dx * grid.dy / 2)
+    with np.errstate(divide="ignore"):
+        return perimeter ** 2 / np.abs(area) / _EQUILATERAL
+
+
+def _distance_to_triangles(grid, pr, pc, R, C):
+    """Ground distance from posts to closed triangles (0 inside)."""
+    x, y = pc * grid.dx, pr * grid.dy
+    X, Y = C * grid.dx, R * grid.dy
+    inside = np.ones(len(pr), bool)
+    best = np.full(len(pr), np.inf)
+    for k in range(3):
+        j = (k + 1) % 3
+        inside &= orient(R[:, k], C[:, k], R[:, j], C[:, j], pr, pc) >= 0
+        ex, ey = X[:, j] - X[:, k], Y[:, j] - Y[:, k]
+        t = np.clip(((x - X[:, k]) * ex + (y - Y[:, k]) * ey) / (ex * ex + ey * ey), 0, 1)
+        best = np.minimum(best, np.hypot(x - X[:, k] - t * ex, y - Y[:, k] - t * ey))
+    return np.where(inside, 0.0, best)

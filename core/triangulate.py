@@ -1,0 +1,152 @@
+# SPDX-License-Identifier: GPL-2.0-or-later
+"""The adaptive hierarchical triangulation of Scarlatos & Pavlidis, and its baseline.
+
+One level at a time, every triangle that is not yet within the level's tolerance
+is split, all of them in one pass, until the whole level is; the triangles made
+on the way are dropped (mesh.Mesh.refine). The levels are then put over one
+point list ordered by level, leaving out triangles that hold no valid post.
+"""
+import math
+
+import numpy as np
+
+from . import hierarchy as H
+from .errors import InputError
+from .inputs import checked_grid, checked_tolerances, initial_triangulation
+from .mesh import Mesh, sliver
+from .raster_stats import Grid
+
+METHODS = ("adaptive", "defloriani")
+SIGNIFICANCE = ("tolerance", "percent")
+CENTRE_RULES = ("edge", "usual")
+
+
+def build_hierarchy(z, valid=None, spacing=(1.0, 1.0), tolerances=(10.0,), *, method="adaptive",
+                    significance="tolerance", percent=75.0, centre="edge", max_triangles=0,
+                    initial=None, progress=None, is_cancelled=None):
+    """Triangulate an elevation grid into levels of detail, coarsest first.
+
+    z: (rows, cols) heights; valid: same shape, False at nodata (NaN is always nodata).
+    spacing: (x, y) post spacing in ground units. tolerances: one per level, strictly
+    decreasing. method: "adaptive" (the paper) or "defloriani" (De Floriani et al. 1984).
+    significance: "tolerance", or "percent" of the triangle's largest error; centre:
+    "edge" (with one split edge, the centre splits only if its error is at least the
+    edge point's) or "usual". The paper's options 1-4 are (tolerance, edge), (percent,
+    edge), (tolerance, usual), (percent, usual). max_triangles caps each level (0: no
+    cap). initial: None (the rectangle split in two) or (points, triangles), points an
+    (n, 2) array of (row, col) posts. progress(fraction) and is_cancelled() are
+    optional callables; a cancel raises Cancelled.
+    """
+    z, valid, spacing = checked_grid(z, valid, spacing)
+    tolerances = checked_tolerances(tolerances)
+    if method not in METHODS:
+        raise InputError(f"method: expected one of {METHODS}, got {method!r}")
+    if significance not in SIGNIFICANCE:
+        raise InputError(f"significance: expected one of {SIGNIFICANCE}, got {significance!r}")
+    if centre not in CENTRE_RULES:
+        raise InputError(f"centre: expected one of {CENTRE_RULES}, got {centre!r}")
+    try:
+        percent = float(percent)
+    except (TypeError, ValueError):
+        raise InputError(f"percent: expected a number in (0, 100], got {percent!r}") from None
+    if not 0 < percent <= 100:
+        raise InputError(f"percent: expected a number in (0, 100], got {percent:g}")
+    if isinstance(max_triangles, bool) or int(max_triangles) != max_triangles or max_triangles < 0:
+        raise InputError(f"max_triangles: expected a whole number >= 0 (0: no cap), got {max_triangles}")
+    max_triangles = int(max_triangles)
+    options = {"max_triangles": max_triangles, "initial": "rectangle" if initial is None else "given"}
+    if method == "adaptive":
+        options.update(significance=significance, percent=percent, centre=centre)
+
+    grid = Grid(z, valid, spacing)
+    points, triangles = initial_triangulation(grid, initial)
+    mesh = Mesh(grid, method, significance, percent / 100.0, centre, is_cancelled)
+    mesh.start(points, triangles)
+    raw = []
+    for i, tol in enumerate(tolerances):
+        def level_progress(f, i=i):
+            if progress is not None:
+                progress(min(1.0, (i + f) / len(tolerances)))
+        raw.append(mesh.refine(tol, max_triangles, level_progress))
+    mesh.release_triangles()  # the levels are in `raw` now
+    hierarchy = _assemble(mesh, raw, method, options)
+    if progress is not None:
+        progress(1.0)
+    return hierarchy
+
+
+def _assemble(mesh, raw, method, options):
+    """Levels over one level-ordered point list, leaving out triangles with no valid post."""
+    g = mesh.grid
+    n_levels = len(raw)
+    kept = _kept(mesh, raw)
+    first_level = np.full(mesh.n_points, n_levels + 1, np.int64)
+    for i in range(n_levels - 1, -1, -1):
+        first_level[raw[i]["V"][kept[i]]] = i + 1
+    used = np.flatnonzero(first_level <= n_levels)
+    used = used[np.argsort(first_level[used], kind="stable")]
+    new_point = np.full(mesh.n_points, -1, np.int64)
+    new_point[used] = np.arange(len(used))
+
+    levels = []
+    previous_position, previous_count = None, mesh.initial_kept
+    for i in range(n_levels):
+        r = raw[i]
+        raw[i] = None  # each level's working arrays go as its output is made
+        idx = np.flatnonzero(kept[i])
+        position = np.full(len(kept[i]), -1, np.int64)
+        position[idx] = np.arange(len(idx))
+        V, N = r["V"][idx].astype(np.int64), r["N"][idx]
+        # Each valid post is counted once: by the triangle owning it, or as a vertex (error 0).
+        vertex = np.zeros(mesh.n_points, bool)
+        vertex[r["V"]] = True
+        counted = int(r["cnt"].sum()) + int((vertex & ~mesh.pfilled[:mesh.n_points]).sum())
+        max_error = r["max_error"][idx]
+        levels.append(H.Level(
+            tolerance=float(r["tolerance"]),
+            triangles=new_point[V].astype(np.int32),
+            parent=(np.full(len(idx), -1) if i == 0 else previous_position[r["parent"][idx]]).astype(np.int32),
+            neighbours=np.where(N >= 0, position[np.maximum(N, 0)], -1).astype(np.int32),
+            max_error=max_error,
+            split=r["code"][idx],
+            sliver=np.concatenate([sliver(g, mesh.pr[V[lo:lo + 65536]], mesh.pc[V[lo:lo + 65536]])
+                                   for lo in range(0, len(V), 65536)] or [np.zeros(0)]),
+            n_points=int((first_level <= i + 1).sum()),
+            error=float(max_error.max(initial=0.0)),
+            rmse=math.sqrt(r["sse"].sum() / counted) if counted else 0.0,
+            met=bool(r["met"]),
+            mean_children=len(idx) / previous_count if previous_count else float("nan"),
+            passes=int(r["passes"]),
+            created=int(r["created"]),
+        ))
+        previous_position, previous_count = position, len(idx)
+
+    return H.Hierarchy(
+        shape=(g.rows, g.cols), spacing=(g.dx, g.dy),
+        point_row=mesh.pr[used].astype(np.int32), point_col=mesh.pc[used].astype(np.int32),
+        point_z=mesh.pz[used].copy(), point_level=first_level[used].astype(np.int16),
+        point_filled=mesh.pfilled[used].copy(), levels=tuple(levels), method=method,
+        options=options, initial_triangles=mesh.initial_kept)
+
+
+def _kept(mesh, raw):
+    """Which triangles of each level go out: those holding a valid post, plus what the
+    tree needs to stay whole (their parents, and a triangle at every point in use)."""
+    kept = [r["nvalid"] > 0 for r in raw]
+    changed = True
+    while changed:
+        changed = False
+        for i in range(len(raw) - 1, 0, -1):
+            need = np.zeros(len(kept[i - 1]), bool)
+            need[raw[i]["parent"][kept[i]]] = True
+            if (need & ~kept[i - 1]).any():
+                kept[i - 1] |= need
+                changed = True
+        for i in range(1, len(raw)):
+            used = np.zeros(mesh.n_points, bool)
+            used[raw[i - 1]["V"][kept[i - 1]]] = True
+            used[raw[i]["V"][kept[i]]] = False
+            if used.any():
+                kept[i] |= used[raw[i]["V"]].any(axis=1)
+                changed = True
+    return kept

@@ -1,0 +1,10 @@
+# SPDX-License-Identifier: GPL-2.0-or-later
+"""Hypothesis profiles: "ci" (the default: fixed seed, a few hundred examples, a couple of minutes)
+and "long" (`make test-long`: thousands)."""
+from hypothesis import HealthCheck, settings
+
+settings.register_profile("ci", max_examples=300, derandomize=True, deadline=None, print_blob=True,
+                          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+settings.register_profile("long", max_examples=5000, deadline=None, print_blob=True,
+                          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+settings.load_profile("ci")

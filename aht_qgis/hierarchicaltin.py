@@ -24,9 +24,8 @@ from qgis.PyQt.QtCore import QCoreApplication
 from qgis.PyQt.QtGui import QIcon
 
 from .compat import ADVANCED, DOUBLE, INTEGER
-from .core import Cancelled, InputError, build_hierarchy, read_dem, write_geopackage
-from .core.geopackage import check_output_path
-from .core.options import parse_tolerances
+from .core import (Cancelled, InputError, build_hierarchy, check_output_path, parse_tolerances, read_dem,
+                   write_geopackage)
 from .layer_styling import style_loaded_layer
 from .resource_paths import ICON, LEVEL_STYLE, POINTS_STYLE
 

@@ -25,7 +25,7 @@ import numpy as np
 from osgeo import gdal, ogr, osr
 
 from core import SPLIT_NAMES, Dem, Hierarchy, Level, build_hierarchy, read_dem, write_geopackage
-from core.options import parse_tolerances
+from core import parse_tolerances
 
 
 def main():

@@ -7,9 +7,10 @@
 """
 from .errors import Cancelled, InputError
 from .hierarchy import SPLIT_NAMES, Hierarchy, Level
+from .inputs import parse_tolerances
 from .triangulate import build_hierarchy
 from .dem import Dem, read_dem
-from .geopackage import write_geopackage
+from .geopackage import check_output_path, read_geopackage, write_geopackage
 
-__all__ = ["build_hierarchy", "read_dem", "write_geopackage", "Dem", "Hierarchy", "Level",
-           "SPLIT_NAMES", "InputError", "Cancelled"]
+__all__ = ["build_hierarchy", "read_dem", "write_geopackage", "read_geopackage", "check_output_path",
+           "parse_tolerances", "Dem", "Hierarchy", "Level", "SPLIT_NAMES", "InputError", "Cancelled"]

@@ -8,7 +8,7 @@ import time
 from .dem import read_dem
 from .errors import Cancelled, InputError
 from .geopackage import check_output_path, write_geopackage
-from .options import parse_tolerances
+from .inputs import parse_tolerances
 from .triangulate import build_hierarchy
 
 

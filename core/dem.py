@@ -14,9 +14,7 @@ import numpy as np
 from osgeo import gdal, osr
 
 from .errors import InputError
-
-# No terrain on Earth comes near this; a value beyond it is a fill value nobody declared.
-MAX_ABS_HEIGHT = 1e6
+from .inputs import check_heights, check_memory
 
 _FEET = {"ft", "foot", "feet", "us-ft", "us survey foot", "ftus"}
 
@@ -72,6 +70,7 @@ def read_dem(path, band=1):
     if rows < 2 or cols < 2:
         raise InputError(f"{name} is {cols} x {rows} posts: no triangle can be made, "
                          "expected at least 2 rows and 2 columns")
+    check_memory(rows, cols, name)
     rb = ds.GetRasterBand(band)
     if gdal.DataTypeIsComplex(rb.DataType):
         raise InputError(f"{name}: band {band} is complex ({gdal.GetDataTypeName(rb.DataType)}): "
@@ -108,7 +107,7 @@ def read_dem(path, band=1):
         z *= 1.0 if scale is None else scale
         z += 0.0 if offset is None else offset
     valid &= ~np.isnan(z)
-    _check_heights(z, valid, name, band)
+    check_heights(z, valid, f"{name}: band {band}")
     if not valid.any():
         raise InputError(f"{name}: every post of band {band} is nodata"
                          + (f" ({nodata:g})" if nodata is not None else "") + ": nothing to triangulate")
@@ -180,18 +179,6 @@ def _not_nodata(raw, nodata):
         return raw != raw.dtype.type(int(nodata))
     # A Float32 band holds float32(nodata), which need not equal the double GDAL reports.
     return raw != raw.dtype.type(nodata)
-
-
-def _check_heights(z, valid, name, band):
-    bad = valid & ~(np.abs(z) <= MAX_ABS_HEIGHT)
-    if bad.any():
-        r, c = np.argwhere(bad)[0]
-        value = z[r, c]
-        raise InputError(
-            f"{name}: band {band} holds {value:g} at {int(bad.sum())} posts (first at row {r}, column {c}), "
-            f"expected heights within ±{MAX_ABS_HEIGHT:g}: it is probably a nodata value the file does not "
-            f"declare. Declare it (gdal_translate -a_nodata {value:g} IN OUT.tif; in QGIS: Raster > "
-            "Conversion > Translate, 'Assign a specified nodata value') and use the new file")
 
 
 def _geographic_spacing(srs, gt, rows, cols, name):

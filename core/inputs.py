@@ -1,13 +1,93 @@
 # SPDX-License-Identifier: GPL-2.0-or-later
 """What the engine accepts: checked elevation grid, tolerances, starting triangulation."""
+import math
+import os
+import re
+
 import numpy as np
 
 from .errors import InputError
 from .raster_stats import orient
 
 MAX_LEVELS = 16
-# Above this no height is real in any unit; such values are undeclared nodata.
-ABSURD_HEIGHT = 1e9
+# No terrain on Earth comes near this; a value beyond it is a fill value nobody declared.
+MAX_ABS_HEIGHT = 1e6
+
+
+def parse_tolerances(text):
+    """'80, 40, 20, 10' (or a sequence of numbers) -> (80.0, 40.0, 20.0, 10.0), coarsest level first.
+
+    Items are separated by commas, semicolons or spaces.
+    """
+    if isinstance(text, str):
+        items = [item for item in re.split(r"[,;\s]+", text.strip()) if item]
+    else:
+        items = list(text)
+    if not items:
+        raise InputError("tolerances: expected one or more heights such as '80, 40, 20, 10', got nothing")
+    values = []
+    for item in items:
+        try:
+            value = float(item)
+        except (TypeError, ValueError):
+            raise InputError(f"tolerances: expected numbers such as '80, 40, 20, 10', got {item!r}") from None
+        if not math.isfinite(value) or value <= 0:
+            raise InputError(f"tolerances: expected positive heights, got {item!r}")
+        values.append(value)
+    for i, value in enumerate(values):
+        if value in values[:i]:
+            raise InputError(f"tolerances: {value:g} appears twice: each level needs its own tolerance")
+    for coarse, fine in zip(values, values[1:]):
+        if fine >= coarse:
+            raise InputError(f"tolerances: expected them to decrease from the coarsest level to the finest, "
+                             f"got {coarse:g} then {fine:g}")
+    if len(values) > MAX_LEVELS:
+        raise InputError(f"tolerances: at most {MAX_LEVELS} levels, got {len(values)}")
+    return tuple(values)
+
+
+# Peak memory per DEM post of a whole run (read, levels, output arrays): 260 bytes measured on
+# N44W072 (1201 x 1201, 80/40/20/10/5 m, 0.57 triangles per post at 5 m), rounded up.
+BYTES_PER_POST = 300
+
+
+def available_memory():
+    """Bytes the system can still give this process (Linux MemAvailable), None where unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def check_memory(rows, cols, where):
+    """Refuse, before allocating anything large, a DEM whose run would not fit in memory."""
+    need = rows * cols * BYTES_PER_POST
+    have = available_memory()
+    if have is not None and need > have:
+        raise InputError(
+            f"{where}: {cols} x {rows} posts would need about {need / 1e9:.1f} GB of memory, "
+            f"{have / 1e9:.1f} GB is available: crop the DEM (gdal_translate -srcwin, or QGIS Raster > "
+            "Extraction > Clip) or resample it to coarser posts (gdalwarp -tr) and run again")
+
+
+def check_heights(z, valid, where):
+    """Valid posts must hold heights: ±inf or ±1e30 is a nodata value nobody declared."""
+    bad = valid & ~(np.abs(z) <= MAX_ABS_HEIGHT)
+    if bad.any():
+        r, c = np.argwhere(bad)[0]
+        value = z[r, c]
+        raise InputError(
+            f"{where} holds {value:g} at {int(bad.sum())} posts (first at row {r}, column {c}), "
+            f"expected heights within ±{MAX_ABS_HEIGHT:g}: it is probably a nodata value the file does not "
+            f"declare. Declare it (gdal_translate -a_nodata {value:g} IN OUT.tif; in QGIS: Raster > "
+            "Conversion > Translate, 'Assign a specified nodata value') and use the new file")
 
 
 def checked_grid(z, valid, spacing):
@@ -19,7 +99,8 @@ def checked_grid(z, valid, spacing):
                          "no triangle can be made")
     if not np.issubdtype(z.dtype, np.number) or np.issubdtype(z.dtype, np.complexfloating):
         raise InputError(f"elevation: expected real numbers, got dtype {z.dtype}")
-    z = z.astype(np.float64)
+    check_memory(z.shape[0], z.shape[1], "elevation")
+    z = z.astype(np.float64, copy=False)
     ok = ~np.isnan(z)
     if valid is not None:
         valid = np.asarray(valid, dtype=bool)
@@ -28,13 +109,7 @@ def checked_grid(z, valid, spacing):
         ok &= valid
     if not ok.any():
         raise InputError("elevation: every post is nodata; nothing to triangulate")
-    bad = ok & ~np.isfinite(z)
-    huge = ok & (np.abs(np.where(np.isfinite(z), z, 0)) > ABSURD_HEIGHT)
-    if bad.any() or huge.any():
-        at = np.argwhere(bad | huge)[0]
-        raise InputError(f"elevation: post (row {at[0]}, col {at[1]}) holds {z[at[0], at[1]]:g}, not a height; "
-                         "it is probably an undeclared nodata value: declare it as the band's nodata "
-                         "(e.g. gdal_translate -a_nodata VALUE, or the layer's Transparency properties in QGIS)")
+    check_heights(z, ok, "elevation")
     try:
         sx, sy = (float(s) for s in spacing)
     except (TypeError, ValueError):
@@ -42,24 +117,6 @@ def checked_grid(z, valid, spacing):
     if not (np.isfinite(sx) and np.isfinite(sy) and sx > 0 and sy > 0):
         raise InputError(f"spacing: expected two positive numbers, got ({sx:g}, {sy:g})")
     return z, ok, (sx, sy)
-
-
-def checked_tolerances(tolerances):
-    try:
-        values = [float(t) for t in tolerances]
-    except (TypeError, ValueError):
-        raise InputError(f"tolerances: expected numbers, got {tolerances!r}") from None
-    if not values:
-        raise InputError("tolerances: expected at least one tolerance, got none")
-    if len(values) > MAX_LEVELS:
-        raise InputError(f"tolerances: expected at most {MAX_LEVELS} levels, got {len(values)}")
-    for t in values:
-        if not (np.isfinite(t) and t > 0):
-            raise InputError(f"tolerances: expected positive numbers, got {t:g}")
-    for a, b in zip(values, values[1:]):
-        if not b < a:
-            raise InputError(f"tolerances: expected strictly decreasing values (coarsest first), got {a:g} then {b:g}")
-    return tuple(values)
 
 
 def initial_triangulation(grid, initial):

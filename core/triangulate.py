@@ -12,7 +12,7 @@ import numpy as np
 
 from . import hierarchy as H
 from .errors import InputError
-from .inputs import checked_grid, checked_tolerances, initial_triangulation
+from .inputs import checked_grid, initial_triangulation, parse_tolerances
 from .mesh import Mesh, sliver
 from .raster_stats import Grid
 
@@ -38,7 +38,7 @@ def build_hierarchy(z, valid=None, spacing=(1.0, 1.0), tolerances=(10.0,), *, me
     optional callables; a cancel raises Cancelled.
     """
     z, valid, spacing = checked_grid(z, valid, spacing)
-    tolerances = checked_tolerances(tolerances)
+    tolerances = parse_tolerances(tolerances)
     if method not in METHODS:
         raise InputError(f"method: expected one of {METHODS}, got {method!r}")
     if significance not in SIGNIFICANCE:

@@ -18,7 +18,7 @@ from core import Cancelled, InputError, SPLIT_NAMES, build_hierarchy, read_dem, 
 from core import __main__ as cli
 from core import geopackage as gp
 from core.geopackage import check_output_path, plugin_version, read_geopackage
-from core.options import parse_tolerances
+from core import parse_tolerances
 
 
 DEM_DIR = "/work/shared/dem"

@@ -148,10 +148,19 @@ def triangle_stats(grid, R, C, Z, exact_edge, own_edge, is_cancelled=None, full=
     # but past the edge's end; those posts need the projection test.
     dot = ex * np.roll(ex, 1, axis=1) + ey * np.roll(ey, 1, axis=1)  # at v_k, between edges k-1 and k
     obtuse = np.where((dot > 0).any(axis=1), np.argmax(dot > 0, axis=1), -1)
+    o = np.maximum(obtuse, 0)[:, None]
+    end = (o + 2) % 3
+    corner = np.column_stack([np.take_along_axis(R, o, 1), np.take_along_axis(C, o, 1),
+                              np.take_along_axis(ex, o, 1) * grid.dx, np.take_along_axis(ey, o, 1) * grid.dy,
+                              np.take_along_axis(ex, end, 1) * grid.dx, np.take_along_axis(ey, end, 1) * grid.dy])
     # Bit k set: posts exactly on edge k are counted by the other triangle.
     foreign = (~own_edge).astype(np.int8) @ np.array([1, 2, 4], np.int8)
-    tri = dict(R=R, C=C, Z=Z, flat=(Z[:, 0] == Z[:, 1]) & (Z[:, 1] == Z[:, 2]), dr=dr, dc=dc, ex=ex, ey=ey, scale=scale, obtuse=obtuse, foreign=foreign,
-               offset=dc * R - dr * C, area=dr[:, 0] * (C[:, 2] - C[:, 0]) - dc[:, 0] * (R[:, 2] - R[:, 0]))
+    area = dr[:, 0] * (C[:, 2] - C[:, 0]) - dc[:, 0] * (R[:, 2] - R[:, 0])
+    flat = (Z[:, 0] == Z[:, 1]) & (Z[:, 1] == Z[:, 2])
+    # What every post needs of its triangle, one row per field: one np.take gathers them all.
+    ints = np.concatenate([dr.T, dc.T, (dc * R - dr * C).T, area[None], foreign[None], obtuse[None],
+                           flat[None]]).astype(grid.int)
+    floats = np.concatenate([Z.T, scale.T])
     counts = post_counts(R.astype(np.int64), C.astype(np.int64))
     large = np.zeros(m, bool) if full else counts > _LARGE_POSTS
     for index, measure, size in ((np.flatnonzero(~large), _measure_small, counts),
@@ -164,25 +173,32 @@ def triangle_stats(grid, R, C, Z, exact_edge, own_edge, is_cancelled=None, full=
             base = ends[lo - 1] if lo else 0
             hi = max(int(np.searchsorted(ends, base + _CHUNK_POSTS, side="right")), lo + 1)
             part = index[lo:hi]
-            for o, new in zip(out, measure(grid, {k: v[part] for k, v in tri.items()})):
-                o[part] = new
+            if part[-1] - part[0] == len(part) - 1:
+                part = slice(int(part[0]), int(part[-1]) + 1)  # a view, not a copy
+            batch = dict(R=R[part], C=C[part], corner=corner[part], ints=ints[:, part], floats=floats[:, part])
+            for o_, new in zip(out, measure(grid, batch)):
+                o_[part] = new
             lo = hi
     return out
 
 
-def _surface(tri, t, row, col):
-    """Edge functions and the TIN's height at posts (t, row, col)."""
-    w = [tri["dr"][:, k][t] * col - tri["dc"][:, k][t] * row + tri["offset"][:, k][t] for k in range(3)]
-    area = tri["area"][t]
-    Z = tri["Z"]
+def _per_post(tri, t):
+    """The triangle fields of each post (t: triangle of each post), as rows."""
+    return np.take(tri["ints"], t, axis=1), np.take(tri["floats"], t, axis=1)
+
+
+def _surface(I, F, row, col):
+    """Edge functions and the TIN's height at posts; I, F from _per_post."""
+    w = [I[k] * col - I[3 + k] * row + I[6 + k] for k in range(3)]
+    area = I[9]
     # Barycentric weights w/D are correctly rounded rationals, so a post on a shared
     # edge interpolates to the same bits from both triangles.
-    surface = (w[1] / area) * Z[:, 0][t]
-    surface += (w[2] / area) * Z[:, 1][t]
-    surface += (w[0] / area) * Z[:, 2][t]
+    surface = (w[1] / area) * F[0]
+    surface += (w[2] / area) * F[1]
+    surface += (w[0] / area) * F[2]
     # A flat triangle is exactly its height (the weights' rounding would leave ~1e-13).
-    flat = tri["flat"][t]
-    surface[flat] = Z[:, 0][t][flat]
+    flat = I[12].astype(bool)
+    surface[flat] = F[0][flat]
     return w, surface
 
 
@@ -194,11 +210,11 @@ def _errors(grid, surface, row, col):
     return post, valid, error
 
 
-def _regions(grid, tri, t, row, col, w):
+def _regions(grid, tri, t, I, F, row, col, w):
     """Region of each post: the nearest edge closer than one spacing, else the interior;
     NONE for vertices. Also the on-edge bits (bit k: exactly on edge k)."""
-    d = [np.abs(w[k]) * tri["scale"][:, k][t] for k in range(3)]
-    _drop_past_ends(grid, tri, t, row, col, d)
+    d = [np.abs(w[k]) * F[3 + k] for k in range(3)]
+    _drop_past_ends(grid, tri, t, I[11], row, col, d)
     d0, d1, d2 = d
     region = np.where(d0 <= d1, np.where(d0 <= d2, EDGE0, EDGE2), np.where(d1 <= d2, EDGE1, EDGE2)).astype(np.int8)
     region[np.minimum(np.minimum(d0, d1), d2) >= 1.0] = INTERIOR
@@ -210,20 +226,19 @@ def _regions(grid, tri, t, row, col, w):
 _TWO_OR_MORE = np.array([False, False, False, True, False, True, True, True])
 
 
-def _drop_past_ends(grid, tri, t, row, col, d):
+def _drop_past_ends(grid, tri, t, obtuse, row, col, d):
     """A post near the line of an edge but past its end (at an obtuse corner) is not near it."""
-    obtuse = tri["obtuse"][t]
     i = np.flatnonzero((obtuse >= 0) & (np.minimum(np.minimum(d[0], d[1]), d[2]) < 1.0))
     if not len(i):
         return
-    ti, o = t[i], obtuse[i]
-    px = (col[i] - tri["C"].ravel()[ti * 3 + o]) * grid.dx
-    py = (row[i] - tri["R"].ravel()[ti * 3 + o]) * grid.dy
+    o = obtuse[i]
+    corner = tri["corner"][t[i]]
+    px = (col[i] - corner[:, 1]) * grid.dx
+    py = (row[i] - corner[:, 0]) * grid.dy
     # Edge o starts at the corner, edge o-1 ends there: past them means projecting outside.
+    past_start = px * corner[:, 2] + py * corner[:, 3] <= 0
+    past_end = px * corner[:, 4] + py * corner[:, 5] >= 0
     end = (o + 2) % 3
-    ex, ey = tri["ex"].ravel(), tri["ey"].ravel()
-    past_start = px * ex[ti * 3 + o] + py * ey[ti * 3 + o] <= 0
-    past_end = px * ex[ti * 3 + end] + py * ey[ti * 3 + end] >= 0
     for k in range(3):
         d[k][i[((o == k) & past_start) | ((end == k) & past_end)]] = np.inf
 
@@ -250,11 +265,12 @@ def _region_maxima(t, region, error, post, m):
 def _measure_small(grid, tri):
     m = len(tri["R"])
     t, row, col = rasterise(tri["R"], tri["C"])
-    w, surface = _surface(tri, t, row, col)
+    I, F = _per_post(tri, t)
+    w, surface = _surface(I, F, row, col)
     post, valid, error = _errors(grid, surface, row, col)
-    region, bits = _regions(grid, tri, t, row, col, w)
+    region, bits = _regions(grid, tri, t, I, F, row, col, w)
     top, found, starts = _region_maxima(t, region, error, post, m)
-    counted = valid & ~_TWO_OR_MORE[bits] & ((bits & tri["foreign"][t]) == 0)
+    counted = valid & ~_TWO_OR_MORE[bits] & ((bits & I[10]) == 0)
     return (top, found, np.add.reduceat(np.where(counted, error * error, 0.0), starts),
             np.add.reduceat(counted, starts), np.add.reduceat(valid, starts))
 
@@ -279,15 +295,16 @@ def _measure_large(grid, tri):
     corners = [(r0, c0), (r0, c1), (r1, c0), (r1, c1)]
     w_lo = [None] * 3
     w_hi = [None] * 3
+    It, Ft = _per_post(tri, tt)
     for k in range(3):
-        vals = [tri["dr"][:, k][tt] * c - tri["dc"][:, k][tt] * r + tri["offset"][:, k][tt] for r, c in corners]
+        vals = [It[k] * c - It[3 + k] * r + It[6 + k] for r, c in corners]
         w_lo[k] = np.minimum(np.minimum(vals[0], vals[1]), np.minimum(vals[2], vals[3]))
         w_hi[k] = np.maximum(np.maximum(vals[0], vals[1]), np.maximum(vals[2], vals[3]))
     outside = (w_hi[0] < 0) | (w_hi[1] < 0) | (w_hi[2] < 0)
     # Wholly inside and at least one spacing from every edge line: interior posts only.
     inner = np.ones(len(tt), bool)
     for k in range(3):
-        inner &= w_lo[k] * tri["scale"][:, k][tt] >= 1.0
+        inner &= w_lo[k] * Ft[3 + k] >= 1.0
 
     # The rim: every post of the other tiles, inside the triangle.
     rim = np.flatnonzero(~outside & ~inner)
@@ -297,12 +314,13 @@ def _measure_large(grid, tri):
     row = r0[rim][tile] + k_in // wd[tile]
     col = c0[rim][tile] + k_in % wd[tile]
     t = tt[rim][tile]
-    w, surface = _surface(tri, t, row, col)
+    I, F = _per_post(tri, t)
+    w, surface = _surface(I, F, row, col)
     inside = (w[0] >= 0) & (w[1] >= 0) & (w[2] >= 0)
-    t, row, col, surface = t[inside], row[inside], col[inside], surface[inside]
+    t, row, col, surface, I, F = t[inside], row[inside], col[inside], surface[inside], I[:, inside], F[:, inside]
     w = [wk[inside] for wk in w]
     post, valid, error = _errors(grid, surface, row, col)
-    region, _ = _regions(grid, tri, t, row, col, w)
+    region, _ = _regions(grid, tri, t, I, F, row, col, w)
     top, found, _ = _region_maxima(t, region, error, post, m)
 
     # The interior: tiles in decreasing order of the largest error they could hold,
@@ -311,8 +329,9 @@ def _measure_large(grid, tri):
     tile_id = ti[inner] * tile_cols + tj[inner]
     t_in = tt[inner]
     plane = []
+    I, F = _per_post(tri, t_in)
     for r, c in corners:
-        _, s = _surface(tri, t_in, r[inner], c[inner])
+        _, s = _surface(I, F, r[inner], c[inner])
         plane.append(s)
     lo = np.minimum(np.minimum(plane[0], plane[1]), np.minimum(plane[2], plane[3]))
     hi = np.maximum(np.maximum(plane[0], plane[1]), np.maximum(plane[2], plane[3]))
@@ -343,7 +362,7 @@ def _measure_large(grid, tri):
         row = r0[s][tile] + k_in // wd
         col = c0[s][tile] + k_in % wd
         t = tt[s][tile]
-        _, surface = _surface(tri, t, row, col)
+        _, surface = _surface(*_per_post(tri, t), row, col)
         post, _, error = _errors(grid, surface, row, col)
         order = np.lexsort((post, -error, t))
         t, post, error = t[order], post[order], error[order]

@@ -1,0 +1,121 @@
+# SPDX-License-Identifier: GPL-2.0-or-later
+"""The benchmark's figures (matplotlib, headless)."""
+import os
+import types
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.colors import LightSource  # noqa: E402
+
+from core import build_hierarchy, read_dem  # noqa: E402
+from core.mesh import sliver  # noqa: E402
+
+from .anchors import delatin_mesh, martini_mesh  # noqa: E402
+from .common import OPTIONS, filled  # noqa: E402
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SAMPLE = os.path.join(REPO, "resources", "mount_washington_srtm3.tif")
+COLOURS = {"aht option 1": "#b2182b", "De Floriani 1984": "#2166ac", "pydelatin": "#4d9221", "pymartini": "#8073ac"}
+
+
+def make(out, doc, z, valid, spacing, name):
+    figures = [triangles_against_tolerance(out, doc, z, valid, spacing, name),
+               sliver_distributions(out, z, valid, spacing, name),
+               time_against_size(out, doc.growth_result),
+               levels_over_hillshade(out)]
+    return figures
+
+
+def _save(fig, out, file):
+    fig.savefig(os.path.join(out, file), dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return file
+
+
+def triangles_against_tolerance(out, doc, z, valid, spacing, name):
+    rows = [r for r in doc.anchor_rows if r["dem"] == name]
+    series = sorted({float(r["tolerance"]) for r in rows}, reverse=True)
+    baseline = build_hierarchy(z, valid, spacing, series, method="defloriani")
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    lines = {"aht option 1": [r for r in rows if r["method"].startswith("aht")],
+             "pydelatin": [r for r in rows if r["method"] == "pydelatin"],
+             "pymartini": [r for r in rows if r["method"] == "pymartini"]}
+    for label, data in lines.items():
+        ax.plot([r["tolerance"] for r in data], [r["triangles"] for r in data], "o-", label=label, color=COLOURS[label])
+    ax.plot(series, [level.n_triangles for level in baseline.levels], "o-", label="De Floriani 1984",
+            color=COLOURS["De Floriani 1984"])
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.invert_xaxis()
+    ax.set_xlabel("tolerance (m)")
+    ax.set_ylabel("triangles")
+    ax.set_title(f"Triangles per tolerance, {name}")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    return (_save(fig, out, "triangles_vs_tolerance.png"),
+            f"Triangles against tolerance on {name}: every method, every level of ours and De Floriani's.")
+
+
+def sliver_distributions(out, z, valid, spacing, name, tolerance=10.0):
+    grid = types.SimpleNamespace(dx=spacing[0], dy=spacing[1])
+    fill = filled(z, valid)
+    meshes = {}
+    for label, method in (("aht option 1", "adaptive"), ("De Floriani 1984", "defloriani")):
+        h = build_hierarchy(z, valid, spacing, (80, 40, 20, tolerance), method=method,
+                            **(OPTIONS[1] if method == "adaptive" else {}))
+        t = h.levels[-1].triangles
+        meshes[label] = (h.point_row[t], h.point_col[t])
+    r, c, t = delatin_mesh(fill, tolerance)
+    meshes["pydelatin"] = (r[t], c[t])
+    r, c, t = martini_mesh(fill, tolerance)
+    meshes["pymartini"] = (r[t], c[t])
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for label, (R, C) in meshes.items():
+        s = np.sort(sliver(grid, R.astype(np.float64), C.astype(np.float64)))
+        ax.plot(s, np.arange(1, len(s) + 1) / len(s), color=COLOURS[label], linewidth=1.6,
+                label=f"{label}: {len(s):,} triangles, mean {s.mean():.1f}, median {np.median(s):.1f}")
+    ax.set_xscale("log")
+    ax.set_xlabel("sliveriness (1 = equilateral; log scale)")
+    ax.set_ylabel("share of triangles at most this slivery")
+    ax.set_title(f"Triangle shapes at {tolerance:g} m, {name}")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    return (_save(fig, out, "sliver_distribution.png"),
+            f"Sliveriness of every triangle at {tolerance:g} m on {name}, per method.")
+
+
+def time_against_size(out, g):
+    posts = [r["posts"] for r in g["rows"]]
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    ax.plot(posts, [r["engine_s"] for r in g["rows"]], "o-", color=COLOURS["aht option 1"],
+            label=f"aht, 5 levels (exponent {g['exponent']:.2f})")
+    ax.plot(posts, [r["delatin_s"] for r in g["rows"]], "o-", color=COLOURS["pydelatin"],
+            label=f"pydelatin, one 5 m mesh (exponent {g['delatin_exponent']:.2f})")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("posts")
+    ax.set_ylabel("seconds (median)")
+    ax.set_title("Time against DEM size (crops of N44W072)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    return _save(fig, out, "time_vs_size.png"), "Engine time against DEM size, with pydelatin's."
+
+
+def levels_over_hillshade(out, tolerances=(80, 40, 20, 10)):
+    d = read_dem(SAMPLE)
+    h = build_hierarchy(d.z, d.valid, d.spacing, tolerances)
+    shade = LightSource(azdeg=315, altdeg=45).hillshade(d.z, vert_exag=2, dx=d.spacing[0], dy=d.spacing[1])
+    fig, axes = plt.subplots(1, len(h.levels), figsize=(4 * len(h.levels), 4.4))
+    x, y = h.point_col * d.spacing[0], -h.point_row * d.spacing[1]
+    extent = (-0.5 * d.spacing[0], (d.z.shape[1] - 0.5) * d.spacing[0], -(d.z.shape[0] - 0.5) * d.spacing[1],
+              0.5 * d.spacing[1])
+    for ax, level in zip(axes, h.levels):
+        ax.imshow(shade, cmap="gray", extent=extent)
+        ax.triplot(x, y, level.triangles, color="#b2182b", linewidth=0.35)
+        ax.set_title(f"{level.tolerance:g} m: {level.n_triangles:,} triangles")
+        ax.set_axis_off()
+    fig.suptitle(f"Levels of the hierarchy over a hillshade of {d.name} (Mount Washington, SRTM3)")
+    return _save(fig, out, "levels_hillshade.png"), "The levels of one hierarchy, drawn over the DEM's hillshade."

@@ -1,0 +1,279 @@
+# SPDX-License-Identifier: GPL-2.0-or-later
+"""Run every benchmark and write docs/benchmarks.md with its plots (`make bench`).
+
+    python3 -m bench.report [--smoke] [--out DIR] [--repeat N]
+
+--smoke runs the same code on small inputs with one repeat, into build/bench-smoke
+(the test suite runs it so that the benchmark cannot rot).
+"""
+import argparse
+import datetime
+import os
+import platform
+import sqlite3
+import sys
+import tempfile
+import time
+
+import numpy as np
+from osgeo import gdal
+
+from core import build_hierarchy, read_dem, write_geopackage
+
+from . import anchors, paper_tables, speed
+from .common import WINDOWS, dem, median_time, window
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCALE_DEM = "/work/shared/dem/N44W072.hgt"
+SCALE_SERIES = (80, 40, 20, 10, 5)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--smoke", action="store_true", help="small inputs, one repeat, into build/bench-smoke")
+    parser.add_argument("--out", help="folder for benchmarks.md and the plots (default docs/)")
+    parser.add_argument("--repeat", type=int, default=3, help="runs per timing; the median is reported")
+    args = parser.parse_args(argv)
+    smoke = args.smoke
+    out = args.out or os.path.join(REPO, "build/bench-smoke" if smoke else "docs")
+    repeat = 1 if smoke else args.repeat
+    os.makedirs(out, exist_ok=True)
+    if not anchors.available():
+        sys.exit("bench: pydelatin and pymartini are missing: run `make bench`, which installs them in a venv")
+    work = tempfile.mkdtemp(prefix="aht-bench-")
+    started = time.time()
+    doc = Document(smoke, repeat)
+
+    say("paper tables on the four windows")
+    doc.paper_tables(paper_tables.windows())
+    tiles = ["pysheds_dem.tif"] if smoke else [WINDOWS[t][0] for t in WINDOWS]
+    say(f"paper measures on whole tiles {tiles}")
+    doc.whole_tiles(paper_tables.whole_tiles(tiles))
+
+    scale_size = 150 if smoke else None
+    scale_name = f"{os.path.basename(SCALE_DEM)}" + (f" (top-left {scale_size}^2 crop)" if smoke else "")
+    say("modern anchors")
+    rows = []
+    for terrain, (name, r, c, aoi) in WINDOWS.items():
+        rows += anchors.compare(f"{terrain} window", *window(name, r, c, 75), (80, 40, 20, 10), repeat)
+    z, valid, spacing = window(SCALE_DEM, 0, 0, scale_size)
+    rows += anchors.compare(scale_name, z, valid, spacing, SCALE_SERIES, repeat)
+    doc.anchors(rows)
+
+    say("speed against pydelatin")
+    scale_path = SCALE_DEM
+    if smoke:
+        scale_path = os.path.join(work, "crop.tif")
+        gdal.Translate(scale_path, SCALE_DEM, srcWin=[0, 0, scale_size, scale_size])
+    doc.speed(speed.engine_against_delatin(scale_path, SCALE_SERIES, repeat),
+              speed.peak_memory(scale_path, SCALE_SERIES))
+    say("growth")
+    sizes = (50, 100, 150) if smoke else (150, 300, 600, 1201)
+    doc.growth(speed.growth(SCALE_DEM, sizes, SCALE_SERIES, repeat))
+    if not smoke:
+        say("Borneo mosaic")
+        vrt = speed.mosaic("/work/shared/dem/borneo", os.path.join(work, "borneo.vrt"))
+        doc.large(speed.large(vrt, SCALE_SERIES, repeat))
+
+    say("writer throughput")
+    doc.writer(writer_ratio(scale_path, (80, 40, 20, 10), repeat, work))
+
+    say("plots")
+    doc.plots(out, z, valid, spacing, scale_name)
+    doc.footer(time.time() - started)
+    path = os.path.join(out, "benchmarks.md")
+    with open(path, "w", encoding="utf-8") as f:
+        f.write(doc.text())
+    say(f"wrote {path}")
+
+
+def say(message):
+    print(f"bench: {message}", file=sys.stderr, flush=True)
+
+
+def writer_ratio(path, tolerances, repeat, work):
+    from .bench_writer import plain_loop
+
+    d = read_dem(path)
+    h = build_hierarchy(d.z, d.valid, d.spacing, tolerances)
+    ours, _ = median_time(lambda: write_geopackage(os.path.join(work, "ours.gpkg"), h, d, styles={}), repeat)
+    plain, _ = median_time(lambda: plain_loop(os.path.join(work, "plain.gpkg"), h, d), repeat)
+    features = h.total_triangles + h.n_points
+    return {"dem": d.name, "tolerances": tolerances, "features": features, "ours_s": ours, "plain_s": plain,
+            "ratio": plain / ours, "repeat": repeat}
+
+
+def fmt(value, digits=2):
+    if isinstance(value, (int, np.integer)):
+        return f"{int(value):,}"
+    if isinstance(value, float):
+        return "nan" if value != value else f"{value:,.{digits}f}"
+    return str(value)
+
+
+class Document:
+    def __init__(self, smoke, repeat):
+        self.smoke, self.repeat = smoke, repeat
+        self.parts = []
+        self.figures = {}
+
+    def add(self, *lines):
+        self.parts.extend(lines)
+
+    def text(self):
+        return "\n".join(self.parts) + "\n"
+
+    def header(self):
+        import pydelatin
+        import pymartini
+
+        cpu = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name")),
+                   platform.processor()) if os.path.exists("/proc/cpuinfo") else platform.processor()
+        memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2 ** 30
+        return [
+            "# Benchmarks", "",
+            f"Written by `make bench` (`bench/report.py`) on {datetime.date.today().isoformat()}"
+            + (" — SMOKE RUN: small inputs, one repeat; not the published figures" if self.smoke else "") + ".",
+            f"Machine: {cpu}, {os.cpu_count()} cores, {memory:.0f} GiB; {platform.platform()}.",
+            f"Software: Python {platform.python_version()}, numpy {np.__version__}, GDAL {gdal.__version__}, "
+            f"SQLite {sqlite3.sqlite_version}, pydelatin {getattr(pydelatin, '__version__', '?')}, "
+            f"pymartini {getattr(pymartini, '__version__', '?')}.",
+            f"Times are medians of {self.repeat} runs on this machine; ratios are against pydelatin measured in the "
+            "same run. Errors are measured by our own checker at every valid post. Sliveriness is the paper's "
+            "perimeter² / area in ground units, normalised to 1 for an equilateral triangle (mean over the "
+            "finest level's triangles).", ""]
+
+    # -- the paper -------------------------------------------------------------
+    def paper_tables(self, measured):
+        self.parts[:0] = self.header()
+        terrains = list(measured)
+        self.add("## The paper's Tables 1-4 on the paper-like windows", "",
+                 "The four 75 x 75 windows of `shared/dem/MANIFEST.md` stand for the paper's four terrain types "
+                 "(two DTED Level 1 AOIs each; we have one SRTM3/HydroSHEDS window each, the same 3\" spacing). "
+                 f"Adaptive options 1-4: five levels {', '.join(map(str, paper_tables.SERIES))} m. "
+                 "De Floriani et al. 1984: one run to 10 m; its hierarchy is its tree of splits. "
+                 "Cells read *ours* (paper AOI a / b).", "")
+        cols = " | ".join(f"{t} ({measured[t][0]})" for t in terrains)
+        aoi_index = {t: 2 * i for i, t in enumerate(terrains)}
+        for key, title, digits in (("sliver", "Table 1: mean sliveriness at 10 m", 2),
+                                   ("levels", "Table 2a: number of levels", 0),
+                                   ("children", "Table 2b: average children per parent", 2),
+                                   ("total", "Table 3: total triangles in the hierarchy", 0),
+                                   ("finest", "Table 4: triangles at the finest level (10 m)", 0)):
+            self.add(f"**{title}**", "", f"| method | {cols} |", "|---|" + "---|" * len(terrains))
+            for method in paper_tables.METHODS:
+                cells = []
+                for t in terrains:
+                    ours = measured[t][1][method][key]
+                    paper = paper_tables.PAPER[key].get(method)
+                    given = "" if paper is None else f" ({fmt(paper[aoi_index[t]], digits)} / {fmt(paper[aoi_index[t] + 1], digits)})"
+                    cells.append((fmt(ours, digits) if digits else fmt(int(ours))) + given)
+                self.add(f"| {method} | " + " | ".join(cells) + " |")
+            self.add("")
+        ratios = {t: measured[t][1]["DeFloriani-1"]["sliver"] / measured[t][1]["Option 1"]["sliver"] for t in terrains}
+        fewer = [t for t in terrains if measured[t][1]["Option 1"]["finest"] <= measured[t][1]["DeFloriani-1"]["finest"]]
+        self.add("**Targets.** Option 1's mean sliveriness is "
+                 + ", ".join(f"1/{ratios[t]:.1f} ({t})" for t in terrains)
+                 + " of De Floriani's (target: at most 1/5 on every window: "
+                 + ("met" if min(ratios.values()) >= 5 else "NOT met") + "). Option 1 has no more finest-level "
+                 f"triangles than De Floriani on {len(fewer)} of 4 windows ({', '.join(fewer) or 'none'}; target: 3).", "",
+                 "**Where we agree with the paper, and where not.** The shape of every result is the paper's: the "
+                 "adaptive options are an order of magnitude less slivery than De Floriani, whose hierarchy needs "
+                 "three to four times the levels for about 2.5 children per parent; options 1 and 2 beat 3 and 4 "
+                 "(a centre should split a triangle only when it is at least as significant as the edge point); the "
+                 "adaptive hierarchies hold fewer triangles in total and at the finest level. Our absolute "
+                 "figures differ because the data differ: SRTM3 windows, not the paper's DTED AOIs (its flat AOIs "
+                 "still needed over a thousand triangles at 10 m; our flat window, 40 m of relief, needs dozens), "
+                 "and the paper does not give its tolerance series or the technical report's special handling of "
+                 "thin triangles. Our option-1 sliveriness is lower than the paper's (3-5 against 4-15).", "")
+        self.measured_windows = measured
+
+    def whole_tiles(self, measured):
+        self.add("## The same measures on whole tiles", "",
+                 "Whole tiles from the two-triangle start: the first levels are cut out of triangles hundreds of "
+                 "posts long, and the one-edge split joins its split point to the opposite corner, so a corner "
+                 "facing an edge split again and again gathers a fan of thin triangles. Most triangles stay "
+                 "well shaped (the median), but that tail dominates the mean.", "",
+                 "| DEM | method | sliveriness | median sliveriness | levels | children | total | finest | error at 10 m |",
+                 "|---|---|---|---|---|---|---|---|---|")
+        for name, methods in measured.items():
+            for method in paper_tables.METHODS:
+                m = methods[method]
+                self.add(f"| {name} | {method} | {fmt(m['sliver'])} | {fmt(m.get('median_sliver', float('nan')))} | "
+                         f"{m['levels']} | {fmt(m['children'])} | {fmt(int(m['total']))} | {fmt(int(m['finest']))} | "
+                         f"{fmt(m['error'])} |")
+        self.add("")
+
+    # -- modern anchors --------------------------------------------------------
+    def anchors(self, rows):
+        self.add("## Beside the modern single-level meshers", "",
+                 "pydelatin (Garland-Heckbert greedy insertion) and pymartini (right-triangulated irregular network, "
+                 "on the DEM padded to a 2^k + 1 grid by repeating its edge) each make one mesh per tolerance; our "
+                 "row is one level of the hierarchy built for the whole series in one run (its time is the whole "
+                 "series'). Voids are filled by GDAL for the anchors, which know no nodata; our errors and theirs "
+                 "are measured at valid posts only.", "",
+                 "| DEM | tolerance | method | triangles | vertices | sliveriness | max error (checked) | covers | seconds |",
+                 "|---|---|---|---|---|---|---|---|---|")
+        for r in rows:
+            self.add(f"| {r['dem']} | {fmt(float(r['tolerance']), 0)} | {r['method']} | {fmt(r['triangles'])} | "
+                     f"{fmt(r['vertices'])} | {fmt(r['sliver'])} | {fmt(r['max_error'])} | "
+                     f"{'yes' if r['covers'] else 'NO'} | {fmt(r['seconds'], 3)} |")
+        self.add("")
+        self.anchor_rows = rows
+
+    # -- speed -------------------------------------------------------------------
+    def speed(self, s, memory):
+        self.add("## Speed and memory", "",
+                 f"{s['dem']} ({s['shape'][0]} x {s['shape'][1]} posts), levels {', '.join(map(str, s['tolerances']))} m "
+                 f"({', '.join(fmt(n) for n in s['levels'])} triangles); pydelatin builds one {s['tolerances'][-1]} m mesh "
+                 f"({fmt(s['delatin_triangles'])} triangles) of the same tile. Medians of {s['repeat']} runs.", "",
+                 "| measure | seconds | ratio to pydelatin |", "|---|---|---|",
+                 f"| pydelatin, one {s['tolerances'][-1]} m mesh | {fmt(s['delatin_s'], 2)} | 1 |",
+                 f"| engine (build_hierarchy) | {fmt(s['engine_s'], 2)} | {fmt(s['engine_ratio'], 1)} (target: at most 10) |",
+                 f"| whole run (read, build, write GeoPackage) | {fmt(s['whole_run_s'], 2)} | {fmt(s['whole_ratio'], 1)} |",
+                 "",
+                 f"Peak resident memory of a fresh process reading the DEM and building the hierarchy: "
+                 f"{memory['peak_mb']:.0f} MB (after imports {memory['imports_mb']:.0f} MB, after reading "
+                 f"{memory['read_mb']:.0f} MB; target: at most 1 GB).", "")
+        self.speed_result = s
+
+    def growth(self, g):
+        self.add(f"**Growth** (top-left crops of N44W072, levels {', '.join(map(str, g['tolerances']))} m, medians "
+                 f"of {g['repeat']} runs):", "",
+                 "| crop | posts | engine s | pydelatin s | finest triangles |", "|---|---|---|---|---|")
+        for r in g["rows"]:
+            self.add(f"| {r['size']}² | {fmt(r['posts'])} | {fmt(r['engine_s'], 2)} | {fmt(r['delatin_s'], 3)} | "
+                     f"{fmt(r['finest'])} |")
+        self.add("", f"Fitted exponent of time against posts: engine {g['exponent']:.2f}, pydelatin "
+                 f"{g['delatin_exponent']:.2f}; an exact n log n over these sizes would fit {g['nlogn_exponent']:.2f} "
+                 "(the paper claims O(n log n)).", "")
+        self.growth_result = g
+
+    def large(self, b):
+        self.add(f"**The Borneo strip** ({b['dem']}, a VRT of the 7 tiles, {b['shape'][0]} x {b['shape'][1]} = "
+                 f"{fmt(b['posts'])} posts, levels {', '.join(map(str, b['tolerances']))} m): engine "
+                 f"{b['engine_s']:.1f} s, pydelatin {b['tolerances'][-1]} m {b['delatin_s']:.1f} s (ratio {b['ratio']:.1f}); "
+                 f"levels {', '.join(fmt(n) for n in b['levels'])} triangles; peak memory {b['memory']['peak_mb']:.0f} MB. "
+                 f"Medians of {b['repeat']} runs.", "")
+
+    def writer(self, w):
+        self.add("## Writing the GeoPackage", "",
+                 f"{w['dem']}, levels {', '.join(map(str, w['tolerances']))} m: {fmt(w['features'])} features. "
+                 f"`write_geopackage` {w['ours_s']:.2f} s against {w['plain_s']:.2f} s for a plain per-feature OGR "
+                 f"loop writing the same layers: **{w['ratio']:.1f}x** (target: at least 5x). Medians of "
+                 f"{w['repeat']} runs.", "")
+
+    # -- plots -------------------------------------------------------------------
+    def plots(self, out, z, valid, spacing, name):
+        from . import plots
+
+        self.add("## Plots", "")
+        for file, caption in plots.make(out, self, z, valid, spacing, name):
+            self.add(f"![{caption}]({file})", "", f"*{caption}*", "")
+
+    def footer(self, seconds):
+        self.add(f"The whole benchmark took {seconds / 60:.1f} minutes.")
+
+
+if __name__ == "__main__":
+    main()

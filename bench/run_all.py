@@ -1,0 +1,30 @@
+# SPDX-License-Identifier: GPL-2.0-or-later
+"""`make bench`: put pydelatin and pymartini (PyPI) in a venv beside Debian's packages, then run
+bench.report in it. Arguments are passed on (e.g. --smoke)."""
+import os
+import subprocess
+import sys
+import venv
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+VENV = os.path.join(REPO, "build", "bench-venv")
+ANCHORS = ("pydelatin==0.4.0", "pymartini==0.6.0")
+
+
+def main():
+    python = os.path.join(VENV, "bin", "python")
+    if not os.path.exists(python):
+        # Debian's numpy, GDAL and matplotlib stay visible: only the anchors come from PyPI.
+        venv.EnvBuilder(system_site_packages=True, with_pip=True).create(VENV)
+    check = subprocess.run([python, "-c", "import pydelatin, pymartini"], capture_output=True)
+    if check.returncode:
+        subprocess.run([python, "-m", "pip", "install", "--quiet", *ANCHORS], check=True, stdin=subprocess.DEVNULL)
+    env = dict(os.environ, GDAL_PAM_ENABLED="NO", PYTHONPATH=REPO)
+    # pyproj looks for its data under the venv's prefix; Debian keeps it in /usr/share/proj.
+    if os.path.isdir("/usr/share/proj"):
+        env.setdefault("PROJ_DATA", "/usr/share/proj")
+    sys.exit(subprocess.run([python, "-m", "bench.report", *sys.argv[1:]], cwd=REPO, env=env).returncode)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,83 @@
+# SPDX-License-Identifier: GPL-2.0-or-later
+"""Speed, memory and scale: every time is a median, every ratio against pydelatin in the same run."""
+import json
+import os
+import subprocess
+import sys
+import tempfile
+
+import numpy as np
+
+from core import build_hierarchy, read_dem, write_geopackage
+
+from .anchors import delatin_mesh
+from .common import growth_exponent, median_time, nlogn_exponent, window
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def engine_against_delatin(path, tolerances, repeat):
+    """Engine time and whole-run time (read, build, write) as ratios to pydelatin's mesh at the
+    finest tolerance of the same DEM."""
+    d = read_dem(path)
+    engine, h = median_time(lambda: build_hierarchy(d.z, d.valid, d.spacing, tolerances), repeat)
+    delatin, (r, c, t) = median_time(lambda: delatin_mesh(d.z, tolerances[-1]), repeat)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = os.path.join(tmp, "run.gpkg")
+
+        def whole_run():
+            dem = read_dem(path)
+            write_geopackage(out, build_hierarchy(dem.z, dem.valid, dem.spacing, tolerances), dem)
+        whole, _ = median_time(whole_run, repeat)
+    return {"dem": os.path.basename(path), "shape": d.z.shape, "tolerances": list(tolerances), "repeat": repeat,
+            "engine_s": engine, "whole_run_s": whole, "delatin_s": delatin, "delatin_triangles": len(t),
+            "engine_ratio": engine / delatin, "whole_ratio": whole / delatin,
+            "levels": [level.n_triangles for level in h.levels]}
+
+
+def peak_memory(path, tolerances):
+    """Peak resident memory of a fresh process that reads the DEM and builds the hierarchy."""
+    code = ("import json, resource, sys\n"
+            "from core import read_dem, build_hierarchy\n"
+            "before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+            "d = read_dem(sys.argv[1])\n"
+            "read = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+            "build_hierarchy(d.z, d.valid, d.spacing, json.loads(sys.argv[2]))\n"
+            "peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+            "print(json.dumps({'imports_mb': before / 1024, 'read_mb': read / 1024, 'peak_mb': peak / 1024}))\n")
+    out = subprocess.run([sys.executable, "-c", code, path, json.dumps(list(tolerances))], cwd=REPO,
+                         capture_output=True, text=True, check=True, env=dict(os.environ, GDAL_PAM_ENABLED="NO"))
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def growth(path, sizes, tolerances, repeat):
+    """Engine time on growing top-left crops, the fitted exponent, and pydelatin's beside it."""
+    rows = []
+    for size in sizes:
+        z, valid, spacing = window(path, 0, 0, size)
+        seconds, h = median_time(lambda: build_hierarchy(z, valid, spacing, tolerances), repeat)
+        delatin, _ = median_time(lambda: delatin_mesh(z, tolerances[-1]), repeat)
+        rows.append({"size": size, "posts": z.size, "engine_s": seconds, "delatin_s": delatin,
+                     "finest": h.levels[-1].n_triangles})
+    posts = [row["posts"] for row in rows]
+    return {"rows": rows, "exponent": growth_exponent(posts, [row["engine_s"] for row in rows]),
+            "delatin_exponent": growth_exponent(posts, [row["delatin_s"] for row in rows]),
+            "nlogn_exponent": nlogn_exponent(posts), "tolerances": list(tolerances), "repeat": repeat}
+
+
+def mosaic(folder, out):
+    """A VRT of the tiles in `folder`, for the 8401 x 1201 Borneo strip."""
+    from osgeo import gdal
+
+    tiles = sorted(os.path.join(folder, name) for name in os.listdir(folder) if name.endswith(".hgt"))
+    gdal.BuildVRT(out, tiles).FlushCache()
+    return out
+
+
+def large(path, tolerances, repeat):
+    d = read_dem(path)
+    seconds, h = median_time(lambda: build_hierarchy(d.z, d.valid, d.spacing, tolerances), repeat)
+    delatin, (r, c, t) = median_time(lambda: delatin_mesh(np.where(d.valid, d.z, 0), tolerances[-1]), repeat)
+    return {"dem": os.path.basename(path), "shape": d.z.shape, "posts": d.z.size, "engine_s": seconds,
+            "delatin_s": delatin, "ratio": seconds / delatin, "levels": [level.n_triangles for level in h.levels],
+            "memory": peak_memory(path, tolerances), "tolerances": list(tolerances), "repeat": repeat}

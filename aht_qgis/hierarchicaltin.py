@@ -113,9 +113,10 @@ class HierarchicalTin(QgsProcessingAlgorithm):
             "Run from the toolbox, the level and points layers are added to the project, styled by error. "
             "The algorithm also returns the number of levels.</p>"
             "<h3>Reference</h3>"
-            "<p>L. L. Scarlatos and T. Pavlidis, <i>Hierarchical triangulation using terrain features</i>. "
-            "Portions were presented at IEEE Visualization '90; the full paper, which this algorithm "
-            "follows, appeared in the Auto-Carto proceedings.</p>"
+            "<p>L. Scarlatos and T. Pavlidis, <i>Adaptive hierarchical triangulation</i>, Proceedings of "
+            "Auto-Carto 10 (Technical Papers of the 1991 ACSM-ASPRS Annual Convention, vol. 6), pp. 234-246, "
+            "1991. Baseline: L. De Floriani, B. Falcidieno, G. Nagy and C. Pienovi, <i>A hierarchical "
+            "structure for surface approximation</i>, Computers and Graphics 8(2), 183-193, 1984.</p>"
         )
 
     def initAlgorithm(self, config=None):  # noqa: N802 - QGIS API
@@ -158,6 +159,43 @@ class HierarchicalTin(QgsProcessingAlgorithm):
             self.OUTPUT, self.tr("Hierarchical TIN"), fileFilter=self.tr("GeoPackage (*.gpkg *.GPKG)")))
         self.addOutput(QgsProcessingOutputNumber(self.LEVELS, self.tr("Number of levels")))
 
+    def checkParameterValues(self, parameters, context):  # noqa: N802 - QGIS API
+        """QGIS's own checks, which run first; where QGIS only names the parameter it refuses (or says
+        "not found" of a file that is there but no raster), say what is wrong and what to do."""
+        ok, message = super().checkParameterValues(parameters, context)
+        if not ok:
+            for definition in self.parameterDefinitions():
+                value = parameters.get(definition.name())
+                if not definition.checkValueIsAcceptable(value, context):
+                    return False, self.refusal(definition.name(), value) or message
+        return ok, message
+
+    def refusal(self, name, value):
+        """Why QGIS refuses `value` for the parameter `name`; None keeps QGIS's own message."""
+        if name == self.INPUT and isinstance(value, str) and value:
+            try:
+                read_dem(value)  # stops at the open: QGIS could not load it
+            except InputError as error:
+                return self.tr("INPUT: {}").format(error)
+            except Exception:  # noqa: BLE001 - only a better message was sought
+                return None
+        elif name == self.TOLERANCES:
+            try:
+                parse_tolerances(value if isinstance(value, str) else "")
+            except InputError as error:
+                return str(error)
+        elif name == self.PERCENT:
+            return self.percent_error(value)
+        elif name == self.MAX_TRIANGLES:
+            return self.max_triangles_error(value)
+        return None
+
+    def percent_error(self, shown):
+        return self.tr("PERCENT must be greater than 0 and at most 100 (got {}).").format(shown)
+
+    def max_triangles_error(self, shown):
+        return self.tr("MAX_TRIANGLES must be 0 (no cap) or a positive number of triangles (got {}).").format(shown)
+
     def processAlgorithm(self, parameters, context, feedback):  # noqa: N802 - QGIS API
         # Everything cheap is checked before the DEM is read.
         layer = self.parameterAsRasterLayer(parameters, self.INPUT, context)
@@ -178,14 +216,11 @@ class HierarchicalTin(QgsProcessingAlgorithm):
 
         percent = self.parameterAsDouble(parameters, self.PERCENT, context)
         if not 0.0 < percent <= 100.0:
-            raise QgsProcessingException(self.tr(
-                "PERCENT must be greater than 0 and at most 100 (got {:g}).").format(percent))
+            raise QgsProcessingException(self.percent_error(f"{percent:g}"))
 
         max_triangles = self.parameterAsInt(parameters, self.MAX_TRIANGLES, context)
         if max_triangles < 0:
-            raise QgsProcessingException(self.tr(
-                "MAX_TRIANGLES must be 0 (no cap) or a positive number of triangles (got {}).").format(
-                max_triangles))
+            raise QgsProcessingException(self.max_triangles_error(max_triangles))
 
         output = self.parameterAsFileOutput(parameters, self.OUTPUT, context)
         try:

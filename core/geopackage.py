@@ -144,6 +144,16 @@ def check_output_path(path):
         raise InputError(f"the folder {folder} does not exist: create it or choose another")
     if not os.access(folder, os.W_OK):
         raise InputError(f"cannot write in the folder {folder}: choose another folder")
+    # os.access() says yes to root everywhere, /proc and /sys included: create a file to be sure.
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".aht-probe.", dir=folder)
+    except OSError as e:
+        raise InputError(f"cannot write in the folder {folder} ({e.strerror}): choose another folder") from None
+    os.close(fd)
+    try:
+        os.remove(probe)
+    except OSError:
+        pass
 
 
 def _check_hierarchy(h, dem):

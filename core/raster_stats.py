@@ -153,14 +153,18 @@ def triangle_stats(grid, R, C, Z, exact_edge, own_edge, is_cancelled=None, full=
     corner = np.column_stack([np.take_along_axis(R, o, 1), np.take_along_axis(C, o, 1),
                               np.take_along_axis(ex, o, 1) * grid.dx, np.take_along_axis(ey, o, 1) * grid.dy,
                               np.take_along_axis(ex, end, 1) * grid.dx, np.take_along_axis(ey, end, 1) * grid.dy])
+    # Such a post lies within near / sin(corner angle) of the corner (squared here; -1: no obtuse corner).
+    e1, e2 = np.hypot(corner[:, 2], corner[:, 3]), np.hypot(corner[:, 4], corner[:, 5])
+    sine = np.abs(corner[:, 2] * corner[:, 5] - corner[:, 3] * corner[:, 4]) / (e1 * e2)
+    reach2 = np.where(obtuse >= 0, (grid.near / sine) ** 2, -1.0)
     # Bit k set: posts exactly on edge k are counted by the other triangle.
     foreign = (~own_edge).astype(np.int8) @ np.array([1, 2, 4], np.int8)
     area = dr[:, 0] * (C[:, 2] - C[:, 0]) - dc[:, 0] * (R[:, 2] - R[:, 0])
     flat = (Z[:, 0] == Z[:, 1]) & (Z[:, 1] == Z[:, 2])
     # What every post needs of its triangle, one row per field: one np.take gathers them all.
     ints = np.concatenate([dr.T, dc.T, (dc * R - dr * C).T, area[None], foreign[None], obtuse[None],
-                           flat[None]]).astype(grid.int)
-    floats = np.concatenate([Z.T, scale.T])
+                           flat[None], corner[:, :2].T]).astype(grid.int)
+    floats = np.concatenate([Z.T, scale.T, reach2[None]])
     counts = post_counts(R.astype(np.int64), C.astype(np.int64))
     large = np.zeros(m, bool) if full else counts > _LARGE_POSTS
     for index, measure, size in ((np.flatnonzero(~large), _measure_small, counts),
@@ -214,7 +218,7 @@ def _regions(grid, tri, t, I, F, row, col, w):
     """Region of each post: the nearest edge closer than one spacing, else the interior;
     NONE for vertices. Also the on-edge bits (bit k: exactly on edge k)."""
     d = [np.abs(w[k]) * F[3 + k] for k in range(3)]
-    _drop_past_ends(grid, tri, t, I[11], row, col, d)
+    _drop_past_ends(grid, tri, t, I, F, row, col, d)
     d0, d1, d2 = d
     region = np.where(d0 <= d1, np.where(d0 <= d2, EDGE0, EDGE2), np.where(d1 <= d2, EDGE1, EDGE2)).astype(np.int8)
     region[np.minimum(np.minimum(d0, d1), d2) >= 1.0] = INTERIOR
@@ -226,15 +230,15 @@ def _regions(grid, tri, t, I, F, row, col, w):
 _TWO_OR_MORE = np.array([False, False, False, True, False, True, True, True])
 
 
-def _drop_past_ends(grid, tri, t, obtuse, row, col, d):
+def _drop_past_ends(grid, tri, t, I, F, row, col, d):
     """A post near the line of an edge but past its end (at an obtuse corner) is not near it."""
-    i = np.flatnonzero((obtuse >= 0) & (np.minimum(np.minimum(d[0], d[1]), d[2]) < 1.0))
+    dy, dx = (row - I[13]) * grid.dy, (col - I[14]) * grid.dx
+    i = np.flatnonzero(dx * dx + dy * dy < F[6])
     if not len(i):
         return
-    o = obtuse[i]
+    o = I[11][i]
     corner = tri["corner"][t[i]]
-    px = (col[i] - corner[:, 1]) * grid.dx
-    py = (row[i] - corner[:, 0]) * grid.dy
+    px, py = dx[i], dy[i]
     # Edge o starts at the corner, edge o-1 ends there: past them means projecting outside.
     past_start = px * corner[:, 2] + py * corner[:, 3] <= 0
     past_end = px * corner[:, 4] + py * corner[:, 5] >= 0
@@ -243,23 +247,25 @@ def _drop_past_ends(grid, tri, t, obtuse, row, col, d):
         d[k][i[((o == k) & past_start) | ((end == k) & past_end)]] = np.inf
 
 
-def _region_maxima(t, region, error, post, m):
-    """Largest error of each (triangle, region) and the smallest post index reaching it."""
+def _region_maxima(t, region, error, post, m, raster_order):
+    """Largest error of each (triangle, region) and the smallest post index reaching it.
+    raster_order: each triangle's posts come in increasing post index."""
     starts = np.flatnonzero(np.r_[True, t[1:] != t[:-1]])
     present = t[starts]
     top = np.full((m, 4), -1.0)
+    found = np.full((m, 4), -1, np.int64)
     for g in range(4):
         top[present, g] = np.maximum.reduceat(np.where(region == g, error, -1.0), starts)
-    key = t.astype(np.int64) * 4 + np.minimum(region, 3)
-    hit = np.flatnonzero((region < NONE) & (error >= 0) & (error == top.ravel()[key]))
-    k_hit, p_hit = key[hit], post[hit]
-    order = np.lexsort((p_hit, k_hit))
-    k_hit, p_hit = k_hit[order], p_hit[order]
-    first = np.ones(len(k_hit), bool)
-    first[1:] = k_hit[1:] != k_hit[:-1]
-    found = np.full(4 * m, -1, np.int64)
-    found[k_hit[first]] = p_hit[first]
-    return top, found.reshape(m, 4), starts
+    hit = np.flatnonzero((region < NONE) & (error >= 0) & (error == top.ravel()[t.astype(np.int64) * 4
+                                                                               + np.minimum(region, 3)]))
+    th, gh, ph = t[hit], region[hit], post[hit]
+    for g in range(4):
+        i = np.flatnonzero(gh == g)
+        if not raster_order:
+            i = i[np.lexsort((ph[i], th[i]))]
+        first = i[np.r_[True, th[i][1:] != th[i][:-1]]] if len(i) else i
+        found[th[first], g] = ph[first]
+    return top, found, starts
 
 
 def _measure_small(grid, tri):
@@ -269,7 +275,7 @@ def _measure_small(grid, tri):
     w, surface = _surface(I, F, row, col)
     post, valid, error = _errors(grid, surface, row, col)
     region, bits = _regions(grid, tri, t, I, F, row, col, w)
-    top, found, starts = _region_maxima(t, region, error, post, m)
+    top, found, starts = _region_maxima(t, region, error, post, m, raster_order=True)
     counted = valid & ~_TWO_OR_MORE[bits] & ((bits & I[10]) == 0)
     return (top, found, np.add.reduceat(np.where(counted, error * error, 0.0), starts),
             np.add.reduceat(counted, starts), np.add.reduceat(valid, starts))
@@ -321,7 +327,7 @@ def _measure_large(grid, tri):
     w = [wk[inside] for wk in w]
     post, valid, error = _errors(grid, surface, row, col)
     region, _ = _regions(grid, tri, t, I, F, row, col, w)
-    top, found, _ = _region_maxima(t, region, error, post, m)
+    top, found, _ = _region_maxima(t, region, error, post, m, raster_order=False)
 
     # The interior: tiles in decreasing order of the largest error they could hold,
     # until no tile left could reach the best error found (ties: smaller post wins).

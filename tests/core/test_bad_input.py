@@ -8,6 +8,7 @@ checks of build_hierarchy, the missing or folder or .shp targets, os.access sayi
 a failure in the middle of the write, and Ctrl-C of the command line.
 """
 import os
+import re
 import subprocess
 import sys
 import tracemalloc
@@ -121,6 +122,7 @@ def test_read_dem_names_the_problem(tmp_path, make_input, message):
 def test_build_hierarchy_calls_absurd_heights_an_undeclared_nodata(value, shown):
     z = terrain().astype(np.float32)
     z[1, 2] = value
+    shown = re.escape(shown)
     with pytest.raises(InputError, match=rf"^elevation holds {shown} at 1 posts \(first at row 1, column 2\).*"
                                          r"probably a nodata value the file does not declare\. "
                                          rf"Declare it \(gdal_translate -a_nodata {shown} IN OUT\.tif"):
@@ -130,16 +132,15 @@ def test_build_hierarchy_calls_absurd_heights_an_undeclared_nodata(value, shown)
     assert build_hierarchy(z, valid, (30, 30), (10,)).levels[0].n_triangles >= 2
 
 
-@pytest.mark.parametrize("kw, message", [
-    (dict(tolerances=(80, 0)), r"^tolerances: expected positive heights, got 0$"),
-    (dict(tolerances=tuple(range(170, 0, -10))), r"^tolerances: at most 16 levels, got 17$"),
-    (dict(percent=-5), r"^percent: expected a number in \(0, 100\], got -5$"),
-    (dict(percent=150), r"^percent: expected a number in \(0, 100\], got 150$"),
+@pytest.mark.parametrize("tolerances, kw, message", [
+    ((80, 0), {}, r"^tolerances: expected positive heights, got 0$"),
+    (tuple(range(170, 0, -10)), {}, r"^tolerances: at most 16 levels, got 17$"),
+    ((80, 40), {"percent": -5}, r"^percent: expected a number in \(0, 100\], got -5$"),
+    ((80, 40), {"percent": 150}, r"^percent: expected a number in \(0, 100\], got 150$"),
 ], ids=["tolerance-zero", "17-levels", "percent-minus-5", "percent-150"])
-def test_build_hierarchy_names_the_bad_option(kw, message):
-    arguments = dict(tolerances=(80, 40), **kw)
+def test_build_hierarchy_names_the_bad_option(tolerances, kw, message):
     with pytest.raises(InputError, match=message):
-        build_hierarchy(terrain(), None, (30, 30), arguments.pop("tolerances"), **arguments)
+        build_hierarchy(terrain(), None, (30, 30), tolerances, **kw)
 
 
 # -- the output ---------------------------------------------------------------------------

@@ -34,7 +34,8 @@ def test_help_names_every_parameter_and_output_and_cites_the_paper(qgis_process)
     assert done.returncode == 0, done.stderr
     for name in PARAMETERS + ("LEVELS",):
         assert f"\n{name}: " in done.stdout, name
-    for words in ("level_1", "parent_id", "max_error", "points", "Scarlatos", "Pavlidis", "Visualization '90"):
+    for words in ("level_1", "parent_id", "max_error", "points", "Scarlatos", "Pavlidis",
+                  "Adaptive hierarchical triangulation", "Auto-Carto 10"):
         assert words in done.stdout, words
 
 

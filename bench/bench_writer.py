@@ -24,13 +24,14 @@ import time
 import numpy as np
 from osgeo import gdal, ogr, osr
 
-from core import SPLIT_NAMES, Dem, Hierarchy, Level, build_hierarchy, read_dem, write_geopackage
-from core import parse_tolerances
+from core import SPLIT_NAMES, Dem, Hierarchy, Level, build_hierarchy, parse_tolerances, read_dem, write_geopackage
+
+from .common import DEM
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--dem", default="/work/shared/dem/N44W072.hgt")
+    parser.add_argument("--dem", default=os.path.join(DEM, "N44W072.hgt"))
     parser.add_argument("--tolerances", default="80,40,20,10")
     parser.add_argument("--synthetic", type=int, default=0, metavar="N",
                         help="instead of the DEM, a regular-grid hierarchy of about N triangles (3 levels)")

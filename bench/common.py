@@ -2,6 +2,7 @@
 """What the benchmarks share: the data, timing, and one checker for every method's mesh."""
 import functools
 import math
+import os
 import statistics
 import time
 import types
@@ -13,7 +14,8 @@ from core.inputs import filled_heights
 from core.mesh import sliver
 from core.raster_stats import Grid, orient, rasterise
 
-DEM = "/work/shared/dem"
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+DEM = os.environ.get("AHT_DEM_DIR") or os.path.join(os.path.dirname(REPO), "shared", "dem")
 # The paper-like 75 x 75 windows of MANIFEST.md, with the AOIs of the paper they stand for.
 WINDOWS = {
     "plateaus": ("S17W069.hgt", 600, 960, "AOI 1-2"),

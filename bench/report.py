@@ -21,10 +21,10 @@ from osgeo import gdal
 from core import build_hierarchy, read_dem, write_geopackage
 
 from . import anchors, paper_tables, speed
-from .common import WINDOWS, dem, median_time, window
+from .common import DEM, WINDOWS, median_time, window
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SCALE_DEM = "/work/shared/dem/N44W072.hgt"
+SCALE_DEM = os.path.join(DEM, "N44W072.hgt")
 SCALE_SERIES = (80, 40, 20, 10, 5)
 
 
@@ -72,7 +72,7 @@ def main(argv=None):
     doc.growth(speed.growth(SCALE_DEM, sizes, SCALE_SERIES, repeat))
     if not smoke:
         say("Borneo mosaic")
-        vrt = speed.mosaic("/work/shared/dem/borneo", os.path.join(work, "borneo.vrt"))
+        vrt = speed.mosaic(os.path.join(DEM, "borneo"), os.path.join(work, "borneo.vrt"))
         doc.large(speed.large(vrt, SCALE_SERIES, repeat))
 
     say("writer throughput")

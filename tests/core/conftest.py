@@ -7,8 +7,9 @@ import pytest
 from osgeo import gdal, osr
 
 from core import Dem, Hierarchy, Level
+import data
 
-DEM_DIR = "/work/shared/dem"
+DEM_DIR = str(data.DEM_DIR)
 
 
 def wgs84_dem(z, step=3 / 3600, west=-72.0, north=45.0, crs=True):

@@ -6,8 +6,9 @@ import pytest
 from osgeo import gdal, ogr, osr
 
 from core import Dem, InputError, read_dem
+import data
 
-DEM_DIR = "/work/shared/dem"
+DEM_DIR = str(data.DEM_DIR)
 
 # MANIFEST.md: shape (rows, cols), void posts, z range, geographic, declared nodata.
 FILES = {

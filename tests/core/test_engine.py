@@ -7,9 +7,11 @@ import pytest
 
 from core import Cancelled, InputError, build_hierarchy, read_dem
 from core.hierarchy import CENTRE, EDGE, INITIAL
+
+import data
 from invariants import check_hierarchy
 
-DEM = "/work/shared/dem"
+DEM = str(data.DEM_DIR)
 # The paper-like 75 x 75 windows of MANIFEST.md: (file, row, col).
 WINDOWS = {
     "plateaus": ("S17W069.hgt", 600, 960),

@@ -19,9 +19,10 @@ from core import __main__ as cli
 from core import geopackage as gp
 from core.geopackage import check_output_path, plugin_version, read_geopackage
 from core import parse_tolerances
+import data
 
 
-DEM_DIR = "/work/shared/dem"
+DEM_DIR = str(data.DEM_DIR)
 VALIDATE = "/usr/lib/python3/dist-packages/osgeo_utils/samples/validate_gpkg.py"
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 QML = "<!DOCTYPE qgis PUBLIC 'http://mrcc.com/qgis.dtd' 'SYSTEM'><qgis version=\"3.22\"><renderer-v2/></qgis>"

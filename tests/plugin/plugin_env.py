@@ -12,10 +12,11 @@ import subprocess
 from pathlib import Path
 
 import pytest
+import data
 
 REPO = Path(__file__).resolve().parents[2]
 SAMPLE_DEM = REPO / "resources" / "mount_washington_srtm3.tif"
-DEM_DIR = Path(os.environ.get("AHT_DEM_DIR", "/work/shared/dem"))
+DEM_DIR = data.DEM_DIR
 # The qgis_process wrapper adds --noversioncheck, which QGIS 3.22 rejects: call the binary.
 QGIS_PROCESS = shutil.which("qgis_process.bin") or shutil.which("qgis_process")
 ALGORITHM = "aht:hierarchicaltin"

@@ -62,6 +62,11 @@ def main(argv=None):
         show.done()
         print("cancelled: nothing was written", file=sys.stderr)
         return 130
+    except Exception as e:  # a bug: say so in one line; nothing was written either
+        show.done()
+        print(f"error: unexpected {type(e).__name__}: {e} (a bug in aht: please report it with the command line)",
+              file=sys.stderr)
+        return 1
     for k, level in enumerate(h.levels, 1):
         print(f"level {k}: tolerance {level.tolerance:g}, {level.n_triangles} triangles, "
               f"{level.n_points} points, error reached {level.error:.6g}, rmse {level.rmse:.4g}"

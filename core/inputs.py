@@ -84,7 +84,8 @@ def check_heights(z, valid, where):
         r, c = np.argwhere(bad)[0]
         value = z[r, c]
         raise InputError(
-            f"{where} holds {value:g} at {int(bad.sum())} posts (first at row {r}, column {c}), "
+            f"{where} holds {value:g} at {int(bad.sum())} post{'s' if bad.sum() > 1 else ''} "
+            f"(first at row {r}, column {c}), "
             f"expected heights within ±{MAX_ABS_HEIGHT:g}: it is probably a nodata value the file does not "
             f"declare. Declare it (gdal_translate -a_nodata {value:g} IN OUT.tif; in QGIS: Raster > "
             "Conversion > Translate, 'Assign a specified nodata value') and use the new file")

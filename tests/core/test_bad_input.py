@@ -20,6 +20,7 @@ from osgeo import gdal, ogr, osr
 import core
 import core.inputs
 import core.mesh
+import core.triangulate
 from core import Cancelled, InputError, build_hierarchy, check_output_path, read_dem, write_geopackage
 from core import __main__ as cli
 
@@ -123,7 +124,7 @@ def test_build_hierarchy_calls_absurd_heights_an_undeclared_nodata(value, shown)
     z = terrain().astype(np.float32)
     z[1, 2] = value
     shown = re.escape(shown)
-    with pytest.raises(InputError, match=rf"^elevation holds {shown} at 1 posts \(first at row 1, column 2\).*"
+    with pytest.raises(InputError, match=rf"^elevation holds {shown} at 1 post \(first at row 1, column 2\).*"
                                          r"probably a nodata value the file does not declare\. "
                                          rf"Declare it \(gdal_translate -a_nodata {shown} IN OUT\.tif"):
         build_hierarchy(z, None, (30, 30), (10,))
@@ -220,17 +221,21 @@ def test_a_dem_larger_than_any_memory_is_refused_without_help(tmp_path):
 
 
 def test_build_hierarchy_refuses_before_allocating(monkeypatch):
-    monkeypatch.setattr(core.inputs, "available_memory", lambda: 8.0e9)
-    z = np.broadcast_to(np.float32(100.0), (30000, 30000))  # 900 M posts, no memory: a stride-0 view
+    monkeypatch.setattr(core.inputs, "available_memory", lambda: 1.0e9)
+
+    def too_early(*args, **kwargs):
+        raise AssertionError("the grid was built before the memory check")
+    monkeypatch.setattr(core.triangulate, "Grid", too_early)
+    z = np.broadcast_to(np.float32(100.0), (3000, 3000))  # 9 M posts in no memory: a stride-0 view
     tracemalloc.start()
     try:
-        with pytest.raises(InputError, match=r"^elevation: 30000 x 30000 posts would need about 270\.0 GB of "
-                                             r"memory, 8\.0 GB is available: crop the DEM"):
+        with pytest.raises(InputError, match=r"^elevation: 3000 x 3000 posts would need about 2\.7 GB of "
+                                             r"memory, 1\.0 GB is available: crop the DEM"):
             build_hierarchy(z, None, (30, 30), (10,))
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
-    assert peak < 50e6, f"{peak / 1e6:.0f} MB allocated before the refusal"
+    assert peak < 20e6, f"{peak / 1e6:.0f} MB allocated before the refusal"
 
 
 def test_cli_memory_refusal_is_one_line_and_writes_nothing(tmp_path, monkeypatch, capsys):
@@ -355,8 +360,6 @@ def test_cli_engine_exception_exits_non_zero_and_writes_nothing(tmp_path, existi
     assert_untouched(tmp_path, target if existing else None)
 
 
-@pytest.mark.xfail(strict=True, reason="core/__main__.py catches only InputError, OSError and Cancelled: any "
-                                       "other exception reaches the user as a traceback")
 def test_cli_engine_exception_is_one_line(tmp_path):
     done = run_failing_cli(tmp_path / "out.gpkg")
     err = done.stderr.strip()

@@ -2,12 +2,14 @@
 """Issue 6 through qgis_process: bad input gets a clear error, faults lose nothing; what works keeps working.
 
 Every failing case must exit non-zero with a message naming the problem and the remedy, show no
-traceback, create nothing, and leave a file already at OUTPUT byte for byte as it was. Cases
-test_qgis_process.py already runs without an existing output (increasing, non-numeric and empty
-tolerances, MAX_TRIANGLES -5, PERCENT 0 and 150, BAND 5, a missing output folder) run here with an
-existing one only. Each qgis_process run costs about 1.5 s of QGIS start-up, so all of them are
-started at once, on as many processes as there are CPUs, by the module's `runs` fixture; each test
-then reads its own result.
+traceback, create nothing, and leave a file already at OUTPUT byte for byte as it was. What
+test_qgis_process.py already runs (increasing and non-numeric tolerances, PERCENT 0, BAND 5, a
+missing output folder) is not repeated. Each qgis_process run costs about 1.2 s of CPU, mostly QGIS
+start-up, so the module's `runs` fixture starts them all at once, on as many processes as there are
+CPUs, longest first; each test then reads its own result.
+
+A folder that refuses root: `chattr +i` (mode 555 when not root); /proc, which os.access() says
+root may write in, takes no new file.
 
 Not tested through qgis_process: an exception inside the engine. It takes code in the QGIS process
 (a sitecustomize, or a patched copy of the plugin), which would no longer be the plugin under
@@ -32,7 +34,7 @@ Case = collections.namedtuple("Case", "parameters message variants")
 
 
 def undeclared(shown, file):
-    return (rf"{file}: band 1 holds {re.escape(shown)} at 1 posts \(first at row 3, column 4\), "
+    return (rf"{file}: band 1 holds {re.escape(shown)} at 1 post \(first at row 3, column 4\), "
             r"expected heights within ±1e\+06: it is probably a nodata value the file does not declare\. "
             rf"Declare it \(gdal_translate -a_nodata {re.escape(shown)} IN OUT\.tif; in QGIS: Raster > "
             r"Conversion > Translate, 'Assign a specified nodata value'\) and use the new file")
@@ -161,6 +163,9 @@ def make_bad_inputs(folder):
         '<VRTRasterBand dataType="Float32" band="1"/></VRTDataset>\n')
 
 
+SHARED = {"dted-sea-and-voids": "n00_e006_3arc_v2.dt1", "usgs-skewed-nodata": "SainteHelens.dem"}
+
+
 def make_good_inputs(folder):
     """{name: (DEM, tolerances)} of DEMs that must triangulate."""
     z = sample_crop()
@@ -174,10 +179,12 @@ def make_good_inputs(folder):
         "constant": (tif(folder / "constant.tif", np.full((30, 40), 1234.5)), "80,40,20,10"),
     }
     try:
-        sea = folder / "sao_tome_crop.tif"
-        gdal.Translate(str(sea), str(real_dem("n00_e006_3arc_v2.dt1")), srcWin=[480, 720, 160, 160])
+        sea = folder / "sao_tome_crop.tif"  # the window of test_engine.py: island, sea, voids
+        subprocess.run(["gdal_translate", "-q", "-srcwin", "480", "720", "160", "160",
+                        str(real_dem(SHARED["dted-sea-and-voids"])), str(sea)],
+                       check=True, stdin=subprocess.DEVNULL, env=dict(os.environ, GDAL_PAM_ENABLED="NO"))
         good["dted-sea-and-voids"] = (sea, "80,40,20")
-        good["usgs-skewed-nodata"] = (real_dem("SainteHelens.dem"), "80,40,20")
+        good["usgs-skewed-nodata"] = (real_dem(SHARED["usgs-skewed-nodata"]), "80,40,20")
     except pytest.skip.Exception:
         pass  # the shared DEMs are not here: the tests needing them skip
     return good
@@ -314,7 +321,7 @@ def runs(run_algorithm, profile, old_gpkg, tmp_path_factory):
     pool = ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 1))
     futures, locked = {}, []
 
-    def failing_run(name, variant, out, parameters, before):
+    def failing_run(out, parameters, before):
         done, answer = run_algorithm(**parameters)
         return done, answer, out, parameters, before
 
@@ -344,7 +351,7 @@ def runs(run_algorithm, profile, old_gpkg, tmp_path_factory):
                 locked.append(out)
             parameters = {"INPUT": SAMPLE_DEM, "TOLERANCES": "80,40", "OUTPUT": "{out}/tin.gpkg", **case.parameters}
             parameters = {k: str(v).format(inputs=inputs, out=out, pid=os.getpid()) for k, v in parameters.items()}
-            futures[name, variant] = pool.submit(failing_run, name, variant, out, parameters, snapshot(out))
+            futures[name, variant] = pool.submit(failing_run, out, parameters, snapshot(out))
         yield futures
     finally:
         pool.shutdown(wait=True)
@@ -378,7 +385,7 @@ GOOD = ["float32-nan-voids", "two-by-two", "no-crs", "constant", "dted-sea-and-v
 @pytest.mark.parametrize("name", GOOD)
 def test_odd_but_valid_dems_triangulate(runs, name):
     if ("good", name) not in runs:
-        real_dem("n00_e006_3arc_v2.dt1")  # skips, naming the missing folder
+        real_dem(SHARED[name])  # skips, naming the missing file
     import core
     import invariants
     (done, answer), dem_path, output = runs["good", name].result()

@@ -117,24 +117,39 @@ def check_no_t_junction(h, level, where):
 
 
 def _posts_of(R, C, chunk=1 << 21):
-    """Yield (triangle, row, col, w0, w1, w2) for the posts of every closed triangle, by bounding box."""
+    """Yield (triangle, row, col, w0, w1, w2) for the posts of every closed triangle.
+
+    Candidates per row come from floating-point edge crossings widened by one post; the
+    exact integer edge functions then decide (bounding boxes would explode on slivers)."""
     rmin, rmax = R.min(1), R.max(1)
     cmin, cmax = C.min(1), C.max(1)
-    box = (rmax - rmin + 1) * (cmax - cmin + 1)
-    ends = np.cumsum(box)
-    lo = 0
-    while lo < len(R):
-        base = ends[lo - 1] if lo else 0
-        hi = max(int(np.searchsorted(ends, base + chunk, side="right")), lo + 1)
-        t = np.repeat(np.arange(lo, hi), box[lo:hi])
-        k = np.arange(len(t)) - np.repeat(np.cumsum(box[lo:hi]) - box[lo:hi], box[lo:hi])
-        width = cmax[t] - cmin[t] + 1
-        r = rmin[t] + k // width
-        c = cmin[t] + k % width
+    heights = rmax - rmin + 1
+    t_row = np.repeat(np.arange(len(R)), heights)
+    row = rmin[t_row] + np.arange(len(t_row)) - np.repeat(np.cumsum(heights) - heights, heights)
+    lo = np.full(len(row), np.inf)
+    hi = np.full(len(row), -np.inf)
+    for k in range(3):
+        r0, c0, r1, c1 = R[t_row, k], C[t_row, k], R[t_row, (k + 1) % 3], C[t_row, (k + 1) % 3]
+        spans = (np.minimum(r0, r1) <= row) & (row <= np.maximum(r0, r1)) & (r0 != r1)
+        x = c0 + (row - r0) * (c1 - c0) / np.where(r0 != r1, r1 - r0, 1)
+        lo = np.where(spans, np.minimum(lo, x), lo)
+        hi = np.where(spans, np.maximum(hi, x), hi)
+    left = np.maximum(np.floor(lo).astype(np.int64) - 1, cmin[t_row])
+    right = np.minimum(np.ceil(hi).astype(np.int64) + 1, cmax[t_row])
+    width = np.maximum(right - left + 1, 0)
+    ends = np.cumsum(width)
+    start = 0
+    while start < len(width):
+        base = ends[start - 1] if start else 0
+        stop = max(int(np.searchsorted(ends, base + chunk, side="right")), start + 1)
+        wd = width[start:stop]
+        span = np.repeat(np.arange(start, stop), wd)
+        c = left[span] + np.arange(len(span)) - np.repeat(np.cumsum(wd) - wd, wd)
+        t, r = t_row[span], row[span]
         w = [orient(R[t, i], C[t, i], R[t, (i + 1) % 3], C[t, (i + 1) % 3], r, c) for i in range(3)]
         inside = (w[0] >= 0) & (w[1] >= 0) & (w[2] >= 0)
         yield t[inside], r[inside], c[inside], w[0][inside], w[1][inside], w[2][inside]
-        lo = hi
+        start = stop
 
 
 def check_errors(level, R, C, Zv, z, ok, spacing, where):

@@ -232,6 +232,8 @@ class Document:
                  f"| engine (build_hierarchy) | {fmt(s['engine_s'], 2)} | {fmt(s['engine_ratio'], 1)} (target: at most 10) |",
                  f"| whole run (read, build, write GeoPackage) | {fmt(s['whole_run_s'], 2)} | {fmt(s['whole_ratio'], 1)} |",
                  "",
+                 f"A cancel is answered within {s['cancel_gap_s']:.2f} s: the widest gap between two of the "
+                 "engine's is_cancelled() calls in those runs (target: under a second).", "",
                  f"Peak resident memory of a fresh process reading the DEM and building the hierarchy: "
                  f"{memory['peak_mb']:.0f} MB (after imports {memory['imports_mb']:.0f} MB, after reading "
                  f"{memory['read_mb']:.0f} MB; target: at most 1 GB).", "")

@@ -5,6 +5,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import time
 
 import numpy as np
 
@@ -20,7 +21,8 @@ def engine_against_delatin(path, tolerances, repeat):
     """Engine time and whole-run time (read, build, write) as ratios to pydelatin's mesh at the
     finest tolerance of the same DEM."""
     d = read_dem(path)
-    engine, h = median_time(lambda: build_hierarchy(d.z, d.valid, d.spacing, tolerances), repeat)
+    gaps = CancelGaps()
+    engine, h = median_time(lambda: build_hierarchy(d.z, d.valid, d.spacing, tolerances, is_cancelled=gaps), repeat)
     delatin, (r, c, t) = median_time(lambda: delatin_mesh(d.z, tolerances[-1]), repeat)
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "run.gpkg")
@@ -32,7 +34,22 @@ def engine_against_delatin(path, tolerances, repeat):
     return {"dem": os.path.basename(path), "shape": d.z.shape, "tolerances": list(tolerances), "repeat": repeat,
             "engine_s": engine, "whole_run_s": whole, "delatin_s": delatin, "delatin_triangles": len(t),
             "engine_ratio": engine / delatin, "whole_ratio": whole / delatin,
-            "levels": [level.n_triangles for level in h.levels]}
+            "levels": [level.n_triangles for level in h.levels], "cancel_gap_s": gaps.widest}
+
+
+class CancelGaps:
+    """An is_cancelled() that never cancels but records the widest gap between two of its calls:
+    how long a cancel can wait."""
+
+    def __init__(self):
+        self.last, self.widest = None, 0.0
+
+    def __call__(self):
+        now = time.perf_counter()
+        if self.last is not None:
+            self.widest = max(self.widest, now - self.last)
+        self.last = now
+        return False
 
 
 def peak_memory(path, tolerances):

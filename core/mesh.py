@@ -61,7 +61,7 @@ class Mesh:
         self.percent = significance == "percent"
         self.fraction = fraction
         self.centre_edge_rule = centre == "edge" and not self.defloriani
-        self.is_cancelled = is_cancelled
+        self.is_cancelled = is_cancelled or (lambda: False)
         self.n_points = self.n_tri = 0
         self.pr = np.zeros(0, np.int64)
         self.V = np.zeros((0, 3), np.int32)
@@ -91,6 +91,10 @@ class Mesh:
             if self.n_tri:
                 a[:self.n_tri] = getattr(self, name)[:self.n_tri]
             setattr(self, name, a)
+
+    def check_cancel(self):
+        if self.is_cancelled():
+            raise Cancelled()
 
     def release_triangles(self):
         for name, *_ in self._fields():
@@ -203,8 +207,7 @@ class Mesh:
         done = 0.0
         met = True
         while True:
-            if self.is_cancelled is not None and self.is_cancelled():
-                raise Cancelled()
+            self.check_cancel()
             candidates = self.failing(candidates, tol)
             state = self.region_errors(candidates)
             area = int(self.twice_area(candidates).sum())
@@ -214,6 +217,7 @@ class Mesh:
             if len(candidates) == 0:
                 break
             plan = self.plan(candidates, state, tol)
+            self.check_cancel()
             if cap and self.count_after(plan) > cap:
                 met = False
                 plan = self.capped_plan(candidates, state, tol, cap)
@@ -228,6 +232,7 @@ class Mesh:
                 new_id = self.compact()
                 candidates = new_id[candidates]
         snapshot = self.snapshot(tol, met, passes, created)
+        self.check_cancel()
         self.compact()
         self.begin_level()
         return snapshot
@@ -422,6 +427,7 @@ class Mesh:
         CP = np.full(m, -1, np.int32)
         CP[with_centre] = new[inverse[len(et):]]
 
+        self.check_cancel()
         # Children, numbered parent by parent.
         n_children = N_CHILDREN[kind]
         offset = np.cumsum(n_children) - n_children
@@ -476,6 +482,7 @@ class Mesh:
         self.N[nb[plain], ne[plain]] = out_child[t[plain], k[plain], 0]
         self.NE[nb[plain], ne[plain]] = out_edge[t[plain], k[plain], 0]
 
+        self.check_cancel()
         self.measure(child_ids)
         dead = np.zeros(self.n_tri, bool)
         dead[ids[splitting]] = True

@@ -69,13 +69,13 @@ def build_hierarchy(z, valid=None, spacing=(1.0, 1.0), tolerances=(10.0,), *, me
                 progress(min(1.0, (i + f) / len(tolerances)))
         raw.append(mesh.refine(tol, max_triangles, level_progress))
     mesh.release_triangles()  # the levels are in `raw` now
-    hierarchy = _assemble(mesh, raw, method, options)
+    hierarchy = _assemble(mesh, raw, method, options, mesh.check_cancel)
     if progress is not None:
         progress(1.0)
     return hierarchy
 
 
-def _assemble(mesh, raw, method, options):
+def _assemble(mesh, raw, method, options, check_cancel):
     """Levels over one level-ordered point list, leaving out triangles with no valid post."""
     g = mesh.grid
     n_levels = len(raw)
@@ -91,6 +91,7 @@ def _assemble(mesh, raw, method, options):
     levels = []
     previous_position, previous_count = None, mesh.initial_kept
     for i in range(n_levels):
+        check_cancel()
         r = raw[i]
         raw[i] = None  # each level's working arrays go as its output is made
         idx = np.flatnonzero(kept[i])

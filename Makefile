@@ -44,8 +44,8 @@ test-long: deps
 	$(PYTHON) -m pytest tests/plugin
 
 # The plugin zip: one folder aht/ with the plugin code at its top, the core as aht/core,
-# the resources and metadata.txt; LICENSE too when the repository has one (plugins.qgis.org
-# refuses a zip without it). Nothing else: no tests, no caches.
+# the resources, metadata.txt and LICENSE (plugins.qgis.org refuses a zip without it).
+# Nothing else: no tests, no caches.
 package:
 	rm -rf $(BUILD)/aht $(DIST)/*.zip
 	mkdir -p $(BUILD)/aht $(DIST)
@@ -53,7 +53,7 @@ package:
 	cp -R core $(BUILD)/aht/core
 	cp -R resources $(BUILD)/aht/resources
 	cp metadata.txt $(BUILD)/aht/
-	if [ -f LICENSE ]; then cp LICENSE $(BUILD)/aht/; fi
+	cp LICENSE $(BUILD)/aht/
 	find $(BUILD)/aht \( -name __pycache__ -o -name '*.pyc' -o -name '*.aux.xml' \) -prune -exec rm -rf {} +
 	cd $(BUILD) && $(PYTHON) -m zipfile -c $(abspath $(PACKAGE)) aht
 	@echo "package: wrote $(PACKAGE)"

@@ -35,8 +35,7 @@ def test_zip_holds_the_plugin_the_core_the_resources_and_metadata_only(package):
     expected = (files_under(REPO / "aht_qgis")
                 | {f"core/{name}" for name in files_under(REPO / "core")}
                 | {f"resources/{name}" for name in files_under(REPO / "resources")}
-                | {"metadata.txt"}
-                | ({"LICENSE"} if (REPO / "LICENSE").is_file() else set()))
+                | {"metadata.txt", "LICENSE"})
     assert files == expected
     assert "__init__.py" in files and "core/__init__.py" in files
     assert not [name for name in names(package) if "__pycache__" in name or name.endswith(".pyc")

@@ -94,11 +94,16 @@ def time_against_size(out, g):
             label=f"aht, 5 levels (exponent {g['exponent']:.2f})")
     ax.plot(posts, [r["delatin_s"] for r in g["rows"]], "o-", color=COLOURS["pydelatin"],
             label=f"pydelatin, one 5 m mesh (exponent {g['delatin_exponent']:.2f})")
+    large = g.get("with_large")
+    if large:
+        ax.plot([large["posts"]], [large["engine_s"]], "s", color=COLOURS["aht option 1"],
+                label=f"aht on the Borneo strip (exponent with it {large['exponent']:.2f})")
+        ax.plot([large["posts"]], [large["delatin_s"]], "s", color=COLOURS["pydelatin"], label="pydelatin on it")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("posts")
     ax.set_ylabel("seconds (median)")
-    ax.set_title("Time against DEM size (crops of N44W072)")
+    ax.set_title("Time against DEM size (crops of N44W072; the Borneo strip)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
     return _save(fig, out, "time_vs_size.png"), "Engine time against DEM size, with pydelatin's."

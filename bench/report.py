@@ -21,7 +21,7 @@ from osgeo import gdal
 from core import build_hierarchy, read_dem, write_geopackage
 
 from . import anchors, paper_tables, speed
-from .common import DEM, WINDOWS, median_time, window
+from .common import DEM, WINDOWS, growth_exponent, median_time, window
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCALE_DEM = os.path.join(DEM, "N44W072.hgt")
@@ -252,11 +252,16 @@ class Document:
         self.growth_result = g
 
     def large(self, b):
+        g = self.growth_result
+        posts = [r["posts"] for r in g["rows"]] + [b["posts"]]
+        g["with_large"] = {"posts": b["posts"], "engine_s": b["engine_s"], "delatin_s": b["delatin_s"],
+                           "exponent": growth_exponent(posts, [r["engine_s"] for r in g["rows"]] + [b["engine_s"]])}
         self.add(f"**The Borneo strip** ({b['dem']}, a VRT of the 7 tiles, {b['shape'][0]} x {b['shape'][1]} = "
                  f"{fmt(b['posts'])} posts, levels {', '.join(map(str, b['tolerances']))} m): engine "
                  f"{b['engine_s']:.1f} s, pydelatin {b['tolerances'][-1]} m {b['delatin_s']:.1f} s (ratio {b['ratio']:.1f}); "
                  f"levels {', '.join(fmt(n) for n in b['levels'])} triangles; peak memory {b['memory']['peak_mb']:.0f} MB. "
-                 f"Medians of {b['repeat']} runs.", "")
+                 f"Medians of {b['repeat']} runs. With it beside the crops, the fitted exponent is "
+                 f"{g['with_large']['exponent']:.2f}.", "")
 
     def writer(self, w):
         self.add("## Writing the GeoPackage", "",

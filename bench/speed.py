@@ -12,7 +12,7 @@ import numpy as np
 from core import build_hierarchy, read_dem, write_geopackage
 
 from .anchors import delatin_mesh
-from .common import growth_exponent, median_time, nlogn_exponent, window
+from .common import filled, growth_exponent, median_time, nlogn_exponent, window
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -94,7 +94,8 @@ def mosaic(folder, out):
 def large(path, tolerances, repeat):
     d = read_dem(path)
     seconds, h = median_time(lambda: build_hierarchy(d.z, d.valid, d.spacing, tolerances), repeat)
-    delatin, (r, c, t) = median_time(lambda: delatin_mesh(np.where(d.valid, d.z, 0), tolerances[-1]), repeat)
+    fill = filled(d.z, d.valid)  # pydelatin knows no nodata
+    delatin, (r, c, t) = median_time(lambda: delatin_mesh(fill, tolerances[-1]), repeat)
     return {"dem": os.path.basename(path), "shape": d.z.shape, "posts": d.z.size, "engine_s": seconds,
             "delatin_s": delatin, "ratio": seconds / delatin, "levels": [level.n_triangles for level in h.levels],
             "memory": peak_memory(path, tolerances), "tolerances": list(tolerances), "repeat": repeat}

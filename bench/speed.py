@@ -53,15 +53,19 @@ class CancelGaps:
 
 
 def peak_memory(path, tolerances):
-    """Peak resident memory of a fresh process that reads the DEM and builds the hierarchy."""
-    code = ("import json, resource, sys\n"
+    """Peak resident memory of a fresh process that reads the DEM and builds the hierarchy.
+
+    From /proc/self/status VmHWM: getrusage's maxrss survives exec on Linux, so a child
+    would report its parent's peak."""
+    code = ("import json, sys\n"
+            "def peak():\n"
+            "    return next(int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmHWM')) / 1024\n"
             "from core import read_dem, build_hierarchy\n"
-            "before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+            "before = peak()\n"
             "d = read_dem(sys.argv[1])\n"
-            "read = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+            "read = peak()\n"
             "build_hierarchy(d.z, d.valid, d.spacing, json.loads(sys.argv[2]))\n"
-            "peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
-            "print(json.dumps({'imports_mb': before / 1024, 'read_mb': read / 1024, 'peak_mb': peak / 1024}))\n")
+            "print(json.dumps({'imports_mb': before, 'read_mb': read, 'peak_mb': peak()}))\n")
     out = subprocess.run([sys.executable, "-c", code, path, json.dumps(list(tolerances))], cwd=REPO,
                          capture_output=True, text=True, check=True, env=dict(os.environ, GDAL_PAM_ENABLED="NO"))
     return json.loads(out.stdout.strip().splitlines()[-1])

@@ -79,15 +79,15 @@ class Mesh:
             setattr(self, name, a)
 
     def _fields(self):
-        return (("V", (3,), np.int32, 0), ("N", (3,), np.int32, -1), ("NE", (3,), np.int8, 0),
-                ("err", (4,), np.float64, -1.0), ("arg", (4,), self.grid.post, -1), ("sse", (), np.float64, 0.0),
-                ("cnt", (), np.int32, 0), ("nvalid", (), np.int32, 0), ("anc", (), np.int32, -1),
-                ("code", (), np.int8, H.INITIAL))
+        return (("V", (3,), np.int32), ("N", (3,), np.int32), ("NE", (3,), np.int8), ("err", (4,), np.float64),
+                ("arg", (4,), self.grid.post), ("sse", (), np.float64), ("cnt", (), np.int32),
+                ("nvalid", (), np.int32), ("anc", (), np.int32), ("code", (), np.int8))
 
     def _grow_triangles(self, need):
+        # Uninitialised: every field of a new triangle is set when it is made.
         cap = max(need, len(self.V) * 3 // 2)
-        for name, shape, dtype, fill in self._fields():
-            a = np.full((cap,) + shape, fill, dtype)
+        for name, shape, dtype in self._fields():
+            a = np.empty((cap,) + shape, dtype)
             if self.n_tri:
                 a[:self.n_tri] = getattr(self, name)[:self.n_tri]
             setattr(self, name, a)
@@ -153,6 +153,7 @@ class Mesh:
         self.add_points(points[:, 0], points[:, 1], z, filled)
         ids = self.add_triangles(len(triangles))
         self.V[ids] = triangles
+        self.code[ids] = H.INITIAL
         self.live = ids
         self._link_by_sorting(ids)
         self.measure(ids)
@@ -167,7 +168,7 @@ class Mesh:
         order = np.argsort(key, kind="stable")
         key, tri, edge = key[order], tri[order], edge[order]
         pair = np.flatnonzero(key[1:] == key[:-1])
-        self.N[tri, edge] = -1
+        self.N[tri, edge], self.NE[tri, edge] = -1, 0  # the border, unless matched below
         for a, b in ((pair, pair + 1), (pair + 1, pair)):
             self.N[tri[a], edge[a]] = tri[b]
             self.NE[tri[a], edge[a]] = edge[b]
@@ -241,9 +242,8 @@ class Mesh:
         """Those of `ids` with an error above `tol` in one of their four regions."""
         err = self.err[ids]
         nb, ne = self.N[ids], self.NE[ids]
-        across = np.maximum(nb, 0).astype(np.int64) * 4 + 1 + ne
-        e_nb = np.where(nb >= 0, self.err.ravel()[across], -1.0)
-        return ids[np.maximum(err.max(axis=1), e_nb.max(axis=1)) > tol]
+        e_nb = np.where(nb >= 0, self.err.ravel()[np.maximum(nb, 0).astype(np.int64) * 4 + 1 + ne], -1.0)
+        return ids[np.maximum(row_max(err), row_max(e_nb)) > tol]
 
     def region_errors(self, ids):
         """The four region errors of each triangle; an edge's error is over both its sides."""
@@ -258,7 +258,7 @@ class Mesh:
         take = (e_nb > e_own) | ((e_nb == e_own) & (a_nb >= 0) & ((a_own < 0) | (a_nb < a_own)))
         E = np.where(take, e_nb, e_own)
         EA = np.where(take, a_nb, a_own).astype(np.int64)
-        emax = np.maximum(err[:, 0], E.max(axis=1))
+        emax = np.maximum(err[:, 0], row_max(E))
         return {"I": err[:, 0], "IA": arg[:, 0].astype(np.int64), "E": E, "EA": EA, "emax": emax, "nb": nb, "ne": ne}
 
     # -- planning a pass ---------------------------------------------------------
@@ -342,10 +342,10 @@ class Mesh:
             rejected[a, b] = True
 
     def _use_centre(self, sig, sig_c, I, E):
-        n_edges = sig.sum(axis=1)
+        n_edges = row_count(sig)
         if self.centre_edge_rule:
             # Option 1: with one split edge, the centre must be at least as significant.
-            with_one = sig_c & (I >= np.where(sig, E, -np.inf).max(axis=1))
+            with_one = sig_c & (I >= row_max(np.where(sig, E, -np.inf)))
         else:
             with_one = sig_c
         return np.where(n_edges == 0, sig_c, (n_edges == 1) & with_one)
@@ -500,14 +500,27 @@ class Mesh:
             "tolerance": tol, "met": met, "passes": passes, "created": created,
             "V": self.V[live], "parent": self.anc[live], "code": self.code[live],
             "N": np.where(N >= 0, self.slot[np.maximum(N, 0)], -1).astype(np.int32),
-            "max_error": np.maximum(self.err[live].max(axis=1), 0.0),
+            "max_error": np.maximum(row_max(self.err[live]), 0.0),
             "sse": self.sse[live], "cnt": self.cnt[live], "nvalid": self.nvalid[live],
         }
 
 
+def row_max(a):
+    """a.max(axis=1) for a few columns, column by column (numpy's short-axis max is ~5x slower)."""
+    out = a[:, 0].copy()
+    for j in range(1, a.shape[1]):
+        np.maximum(out, a[:, j], out=out)
+    return out
+
+
+def row_count(flags):
+    """flags.sum(axis=1) for an (n, 3) bool array, column by column."""
+    return flags[:, 0].view(np.int8) + flags[:, 1].view(np.int8) + flags[:, 2].view(np.int8)
+
+
 def _kinds(sig, use_c):
     """Pattern of each triangle from its split edges and centre, and its rotation."""
-    n_edges = sig.sum(axis=1)
+    n_edges = row_count(sig)
     kind = np.select([n_edges == 3, n_edges == 2, (n_edges == 1) & use_c, n_edges == 1, use_c],
                      [THREE, TWO_A, EDGE_CENTRE, EDGE, CENTRE], NONE).astype(np.int8)
     # One edge: it comes first; two edges: the unsplit one comes last.

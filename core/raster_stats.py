@@ -88,22 +88,23 @@ def spans(R, C):
     ra, rb, rc = (np.take_along_axis(R, order[:, i:i + 1], 1)[:, 0] for i in range(3))
     ca, cb, cc = (np.take_along_axis(C, order[:, i:i + 1], 1)[:, 0] for i in range(3))
     n_rows = rc - ra + 1
+    to_b = rb - ra
+    with np.errstate(divide="ignore", invalid="ignore"):  # horizontal edges: slopes never used
+        slope_ab, slope_bc, slope_ac = (cb - ca) / to_b, (cc - cb) / (rc - rb), (cc - ca) / (rc - ra)
     tri = runs(n_rows)
-    row = ra[tri] + (np.arange(len(tri), dtype=R.dtype) - (np.cumsum(n_rows) - n_rows)[tri])
-
-    # Each row meets the long edge a-c and one short edge (a-b above b, b-c below).
-    ra_, rb_, rc_ = ra[tri], rb[tri], rc[tri]
-    ca_, cb_, cc_ = ca[tri], cb[tri], cc[tri]
-    use_ab = (row < rb_) | ((row == rb_) & (rb_ > ra_))
-    rs = np.where(use_ab, ra_, rb_)
-    cs = np.where(use_ab, ca_, cb_)
-    den = np.where(use_ab, rb_ - ra_, rc_ - rb_)
-    num_short = cs * den + (row - rs) * np.where(use_ab, cb_ - ca_, cc_ - cb_)
-    den_long = rc_ - ra_
-    num_long = ca_ * den_long + (row - ra_) * (cc_ - ca_)
-    left = np.minimum(-(-num_short // den), -(-num_long // den_long))
-    right = np.maximum(num_short // den, num_long // den_long)
-    width = right - left + 1
+    k = np.arange(len(tri), dtype=R.dtype) - (np.cumsum(n_rows) - n_rows)[tri]  # rows below a
+    row = ra[tri] + k
+    # Each row meets the long edge a-c and one short edge (a-b above b, b-c below). The
+    # crossings are rationals whose denominators are below the batch's height: nudged by a
+    # quarter of its inverse, float ceil/floor give them exactly.
+    kb = to_b[tri]
+    use_ab = (k < kb) | ((k == kb) & (kb > 0))
+    with np.errstate(invalid="ignore"):
+        short = np.where(use_ab, ca[tri] + k * slope_ab[tri], cb[tri] + (k - kb) * slope_bc[tri])
+    long = ca[tri] + k * slope_ac[tri]
+    nudge = 0.25 / max(int(n_rows.max()), 1)
+    left = np.ceil(np.minimum(short, long) - nudge).astype(R.dtype)
+    width = np.floor(np.maximum(short, long) + nudge).astype(R.dtype) - left + 1
     filled = np.flatnonzero(width > 0)
     return tri[filled], row[filled], left[filled], width[filled]
 

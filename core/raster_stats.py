@@ -81,9 +81,10 @@ def runs(counts):
     return np.cumsum(mark, dtype=np.int32)
 
 
-def spans(R, C):
+def spans(R, C, vertices=True):
     """The row spans of every closed triangle: (triangle, row, first col, width), in
-    raster order per triangle. R, C: (m, 3) integers, counter-clockwise, non-degenerate."""
+    raster order per triangle. R, C: (m, 3) integers, counter-clockwise, non-degenerate.
+    vertices=False leaves the three vertices out (in its row, a vertex ends the span)."""
     order = np.argsort(R, axis=1, kind="stable")
     ra, rb, rc = (np.take_along_axis(R, order[:, i:i + 1], 1)[:, 0] for i in range(3))
     ca, cb, cc = (np.take_along_axis(C, order[:, i:i + 1], 1)[:, 0] for i in range(3))
@@ -105,13 +106,19 @@ def spans(R, C):
     nudge = 0.25 / max(int(n_rows.max()), 1)
     left = np.ceil(np.minimum(short, long) - nudge).astype(R.dtype)
     width = np.floor(np.maximum(short, long) + nudge).astype(R.dtype) - left + 1
+    if not vertices:
+        for on_row, col in ((k == 0, ca), (k == kb, cb), (row == rc[tri], cc)):
+            c = col[tri]
+            at_left = on_row & (left == c)
+            left += at_left
+            width -= at_left | (on_row & (left + width - 1 == c))
     filled = np.flatnonzero(width > 0)
     return tri[filled], row[filled], left[filled], width[filled]
 
 
-def rasterise(R, C):
+def rasterise(R, C, vertices=True):
     """Every post of every closed triangle, grouped by triangle in raster order: (triangle, row, col)."""
-    tri, row, left, width = spans(R, C)
+    tri, row, left, width = spans(R, C, vertices)
     span = runs(width)
     col = left[span] + (np.arange(len(span), dtype=R.dtype) - (np.cumsum(width) - width)[span])
     return tri[span], row[span], col
@@ -166,6 +173,7 @@ def triangle_stats(grid, R, C, Z, exact_edge, own_edge, is_cancelled=None, full=
     ints = np.concatenate([dr.T, dc.T, (dc * R - dr * C).T, area[None], foreign[None], obtuse[None],
                            flat[None], corner[:, :2].T]).astype(grid.int)
     floats = np.concatenate([Z.T, scale.T, reach2[None]])
+    valid_vertices = grid.valid[R.astype(np.int64) * grid.cols + C].sum(axis=1)
     counts = post_counts(R.astype(np.int64), C.astype(np.int64))
     large = np.zeros(m, bool) if full else counts > _LARGE_POSTS
     for index, measure, size in ((np.flatnonzero(~large), _measure_small, counts),
@@ -180,7 +188,8 @@ def triangle_stats(grid, R, C, Z, exact_edge, own_edge, is_cancelled=None, full=
             part = index[lo:hi]
             if part[-1] - part[0] == len(part) - 1:
                 part = slice(int(part[0]), int(part[-1]) + 1)  # a view, not a copy
-            batch = dict(R=R[part], C=C[part], corner=corner[part], ints=ints[:, part], floats=floats[:, part])
+            batch = dict(R=R[part], C=C[part], corner=corner[part], ints=ints[:, part], floats=floats[:, part],
+                         valid_vertices=valid_vertices[part])
             for o_, new in zip(out, measure(grid, batch)):
                 o_[part] = new
             lo = hi
@@ -270,16 +279,23 @@ def _region_maxima(t, region, error, post, m, raster_order):
 
 
 def _measure_small(grid, tri):
+    # Vertices are left out: their error is 0 (or they are nodata); they count only as valid posts.
     m = len(tri["R"])
-    t, row, col = rasterise(tri["R"], tri["C"])
+    t, row, col = rasterise(tri["R"], tri["C"], vertices=False)
+    sse, count, n_valid = np.zeros(m), np.zeros(m, np.int64), tri["valid_vertices"].astype(np.int64)
+    if not len(t):
+        return np.full((m, 4), -1.0), np.full((m, 4), -1, np.int64), sse, count, n_valid
     I, F = _per_post(tri, t)
     w, surface = _surface(I, F, row, col)
     post, valid, error = _errors(grid, surface, row, col)
     region, bits = _regions(grid, tri, t, I, F, row, col, w)
     top, found, starts = _region_maxima(t, region, error, post, m, raster_order=True)
-    counted = valid & ~_TWO_OR_MORE[bits] & ((bits & I[10]) == 0)
-    return (top, found, np.add.reduceat(np.where(counted, error * error, 0.0), starts),
-            np.add.reduceat(counted, starts), np.add.reduceat(valid, starts))
+    present = t[starts]
+    counted = valid & ((bits & I[10]) == 0)
+    sse[present] = np.add.reduceat(np.where(counted, error * error, 0.0), starts)
+    count[present] = np.add.reduceat(counted, starts)
+    n_valid[present] += np.add.reduceat(valid, starts)
+    return top, found, sse, count, n_valid
 
 
 def _measure_large(grid, tri):

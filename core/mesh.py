@@ -187,7 +187,7 @@ class Mesh:
             border = self.N[part] < 0
             exact = border | self.defloriani
             # Each shared edge is owned, for the RMSE, by the side that runs it "forward".
-            R1, C1 = np.roll(R, -1, axis=1), np.roll(C, -1, axis=1)
+            R1, C1 = R[:, [1, 2, 0]], C[:, [1, 2, 0]]
             own = border | (R < R1) | ((R == R1) & (C < C1))
             e, a, sse, cnt, nvalid = triangle_stats(self.grid, R, C, Z, exact, own, self.is_cancelled, full)
             self.err[part], self.arg[part], self.sse[part], self.cnt[part], self.nvalid[part] = e, a, sse, cnt, nvalid

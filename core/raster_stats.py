@@ -146,35 +146,41 @@ def triangle_stats(grid, R, C, Z, exact_edge, own_edge, is_cancelled=None, full=
     if m == 0:
         return out
     R, C = R.astype(grid.int), C.astype(grid.int)
-    dr = np.roll(R, -1, axis=1) - R
-    dc = np.roll(C, -1, axis=1) - C
+    # Per-triangle work on rows of (3, m) arrays: numpy is slow along a short axis.
+    Rt, Ct, Zt = (np.ascontiguousarray(a.T) for a in (R, C, Z))
+    nxt, prv = [1, 2, 0], [2, 0, 1]
+    dr, dc = Rt[nxt] - Rt, Ct[nxt] - Ct
     # Ground-unit geometry: the distance to edge k in near-thresholds is |w_k| * scale_k;
     # an exact edge (scale 2) is near only where w_k == 0.
     ex, ey = dc * grid.dx, dr * grid.dy
-    scale = np.where(exact_edge, 2.0, grid.dx * grid.dy / (np.sqrt(ex * ex + ey * ey) * grid.near))
+    scale = np.where(exact_edge.T, 2.0, grid.dx * grid.dy / (np.sqrt(ex * ex + ey * ey) * grid.near))
     # Only at an obtuse corner can a post inside the triangle be near an edge's line
     # but past the edge's end; those posts need the projection test.
-    dot = ex * np.roll(ex, 1, axis=1) + ey * np.roll(ey, 1, axis=1)  # at v_k, between edges k-1 and k
-    obtuse = np.where((dot > 0).any(axis=1), np.argmax(dot > 0, axis=1), -1)
-    o = np.maximum(obtuse, 0)[:, None]
+    dot = ex * ex[prv] + ey * ey[prv]  # at v_k, between edges k-1 and k
+    obtuse = np.where(dot[0] > 0, 0, np.where(dot[1] > 0, 1, np.where(dot[2] > 0, 2, -1)))
+    o = np.maximum(obtuse, 0)
     end = (o + 2) % 3
-    corner = np.column_stack([np.take_along_axis(R, o, 1), np.take_along_axis(C, o, 1),
-                              np.take_along_axis(ex, o, 1) * grid.dx, np.take_along_axis(ey, o, 1) * grid.dy,
-                              np.take_along_axis(ex, end, 1) * grid.dx, np.take_along_axis(ey, end, 1) * grid.dy])
+    at = np.arange(m)
+    corner = np.column_stack([Rt[o, at], Ct[o, at], ex[o, at] * grid.dx, ey[o, at] * grid.dy,
+                              ex[end, at] * grid.dx, ey[end, at] * grid.dy])
     # Such a post lies within near / sin(corner angle) of the corner (squared here; -1: no obtuse corner).
     e1, e2 = np.hypot(corner[:, 2], corner[:, 3]), np.hypot(corner[:, 4], corner[:, 5])
     sine = np.abs(corner[:, 2] * corner[:, 5] - corner[:, 3] * corner[:, 4]) / (e1 * e2)
     reach2 = np.where(obtuse >= 0, (grid.near / sine) ** 2, -1.0)
     # Bit k set: posts exactly on edge k are counted by the other triangle.
-    foreign = (~own_edge).astype(np.int8) @ np.array([1, 2, 4], np.int8)
-    area = dr[:, 0] * (C[:, 2] - C[:, 0]) - dc[:, 0] * (R[:, 2] - R[:, 0])
-    flat = (Z[:, 0] == Z[:, 1]) & (Z[:, 1] == Z[:, 2])
+    foreign = (~own_edge[:, 0]).view(np.int8) | ((~own_edge[:, 1]).view(np.int8) << 1) \
+        | ((~own_edge[:, 2]).view(np.int8) << 2)
+    area = dr[0] * (Ct[2] - Ct[0]) - dc[0] * (Rt[2] - Rt[0])
+    flat = (Zt[0] == Zt[1]) & (Zt[1] == Zt[2])
     # What every post needs of its triangle, one row per field: one np.take gathers them all.
-    ints = np.concatenate([dr.T, dc.T, (dc * R - dr * C).T, area[None], foreign[None], obtuse[None],
-                           flat[None], corner[:, :2].T]).astype(grid.int)
-    floats = np.concatenate([Z.T, scale.T, reach2[None]])
-    valid_vertices = grid.valid[R.astype(np.int64) * grid.cols + C].sum(axis=1)
-    counts = post_counts(R.astype(np.int64), C.astype(np.int64))
+    ints = np.concatenate([dr, dc, dc * Rt - dr * Ct, area[None], foreign[None], obtuse[None], flat[None],
+                           corner[:, :2].T]).astype(grid.int)
+    floats = np.concatenate([Zt, scale, reach2[None]])
+    vv = grid.valid[Rt.astype(np.int64) * grid.cols + Ct].view(np.int8)
+    valid_vertices = vv[0] + vv[1] + vv[2]
+    twice_area = area.astype(np.int64)
+    boundary = sum(np.gcd(np.abs(dr[k]), np.abs(dc[k])).astype(np.int64) for k in range(3))
+    counts = (twice_area + boundary) // 2 + 1  # Pick's theorem, as in post_counts
     large = np.zeros(m, bool) if full else counts > _LARGE_POSTS
     for index, measure, size in ((np.flatnonzero(~large), _measure_small, counts),
                                  (np.flatnonzero(large), _measure_large, counts // 4)):

@@ -105,7 +105,7 @@ def time_against_size(out, g):
     ax.set_ylabel("seconds (median)")
     ax.set_title("Time against DEM size (crops of N44W072; the Borneo strip)")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
+    ax.legend(fontsize=8, loc="lower right")
     return _save(fig, out, "time_vs_size.png"), "Engine time against DEM size, with pydelatin's."
 
 

@@ -46,9 +46,9 @@ def parse_tolerances(text):
     return tuple(values)
 
 
-# Peak memory per DEM post of a whole run (read, levels, output arrays): 260 bytes measured on
-# N44W072 (1201 x 1201, 80/40/20/10/5 m, 0.57 triangles per post at 5 m), rounded up.
-BYTES_PER_POST = 300
+# Peak memory per DEM post of a whole run (read, levels, output arrays), measured down to 5 m:
+# 310 bytes on N44W072 (0.57 triangles per post at 5 m), 405 on the Borneo strip (1.0), rounded up.
+BYTES_PER_POST = 420
 
 
 def available_memory():

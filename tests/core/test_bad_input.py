@@ -15,7 +15,7 @@ import tracemalloc
 
 import numpy as np
 import pytest
-from osgeo import gdal, ogr, osr
+from osgeo import gdal
 
 import core
 import core.inputs
@@ -23,6 +23,7 @@ import core.mesh
 import core.triangulate
 from core import Cancelled, InputError, build_hierarchy, check_output_path, read_dem, write_geopackage
 from core import __main__ as cli
+from odd_files import tif, vector
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 SAMPLE_DEM = os.path.join(REPO, "resources", "mount_washington_srtm3.tif")
@@ -35,34 +36,8 @@ HUGE_VRT = """<VRTDataset rasterXSize="{cols}" rasterYSize="{rows}">
 """
 
 
-def tif(path, z, gt=(500000.0, 10.0, 0.0, 4000000.0, 0.0, -10.0), nodata=None):
-    z = np.asarray(z, np.float32)
-    ds = gdal.GetDriverByName("GTiff").Create(str(path), z.shape[1], z.shape[0], 1, gdal.GDT_Float32)
-    ds.SetGeoTransform(gt)
-    srs = osr.SpatialReference()
-    srs.ImportFromEPSG(32610)
-    ds.SetProjection(srs.ExportToWkt())
-    if nodata is not None:
-        ds.GetRasterBand(1).SetNoDataValue(nodata)
-    ds.GetRasterBand(1).WriteArray(z)
-    ds = None
-    return str(path)
-
-
 def text(path):
     path.write_text("elevation,x,y\n1,2,3\n")
-    return str(path)
-
-
-def vector(path, driver):
-    srs = osr.SpatialReference()
-    srs.ImportFromEPSG(32610)
-    ds = ogr.GetDriverByName(driver).CreateDataSource(str(path))
-    layer = ds.CreateLayer("points", srs, ogr.wkbPoint)
-    feature = ogr.Feature(layer.GetLayerDefn())
-    feature.SetGeometry(ogr.CreateGeometryFromWkt("POINT (500005 3999995)"))
-    layer.CreateFeature(feature)
-    ds = None
     return str(path)
 
 
@@ -208,14 +183,16 @@ def test_read_dem_states_the_estimate_before_reading_the_band(tmp_path, monkeypa
     def too_early(*args, **kwargs):
         raise AssertionError("the band was read before the memory check")
     monkeypatch.setattr(gdal.Band, "ReadAsArray", too_early)
-    with pytest.raises(InputError, match=r"^big\.vrt: 3000 x 2000 posts would need about 1\.8 GB of memory, "
+    need = re.escape(f"{3000 * 2000 * core.inputs.BYTES_PER_POST / 1e9:.1f}")
+    with pytest.raises(InputError, match=rf"^big\.vrt: 3000 x 2000 posts would need about {need} GB of memory, "
                                          r"1\.0 GB is available: crop the DEM \(gdal_translate -srcwin.*\) or "
                                          r"resample it to coarser posts \(gdalwarp -tr\) and run again$"):
         read_dem(path)
 
 
 def test_a_dem_larger_than_any_memory_is_refused_without_help(tmp_path):
-    with pytest.raises(InputError, match=r"^huge\.vrt: 1000000 x 1000000 posts would need about 300000\.0 GB "
+    need = re.escape(f"{1e12 * core.inputs.BYTES_PER_POST / 1e9:.1f}")
+    with pytest.raises(InputError, match=rf"^huge\.vrt: 1000000 x 1000000 posts would need about {need} GB "
                                          r"of memory, [0-9.]+ GB is available: crop the DEM"):
         read_dem(huge_vrt(tmp_path / "huge.vrt", cols=1_000_000, rows=1_000_000))
 
@@ -229,7 +206,8 @@ def test_build_hierarchy_refuses_before_allocating(monkeypatch):
     z = np.broadcast_to(np.float32(100.0), (3000, 3000))  # 9 M posts in no memory: a stride-0 view
     tracemalloc.start()
     try:
-        with pytest.raises(InputError, match=r"^elevation: 3000 x 3000 posts would need about 2\.7 GB of "
+        need = re.escape(f"{9e6 * core.inputs.BYTES_PER_POST / 1e9:.1f}")
+        with pytest.raises(InputError, match=rf"^elevation: 3000 x 3000 posts would need about {need} GB of "
                                              r"memory, 1\.0 GB is available: crop the DEM"):
             build_hierarchy(z, None, (30, 30), (10,))
         peak = tracemalloc.get_traced_memory()[1]

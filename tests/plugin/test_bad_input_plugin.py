@@ -25,9 +25,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from osgeo import gdal, ogr, osr
+from osgeo import gdal
 
 from plugin_env import SAMPLE_DEM, headless_env, query, real_dem
+from core.inputs import BYTES_PER_POST
+from odd_files import tif, vector
 
 BOTH, EXISTING, FRESH = ("fresh", "existing"), ("existing",), ("fresh",)
 Case = collections.namedtuple("Case", "parameters message variants")
@@ -77,7 +79,8 @@ CASES = {
     "1e30": Case({"INPUT": "{inputs}/big.tif"}, undeclared("1e+30", "big.tif"), EXISTING),
     "minus-3.4e38": Case({"INPUT": "{inputs}/float_min.tif"}, undeclared("-3.4e+38", "float_min.tif"), FRESH),
     "too-large-for-memory": Case({"INPUT": "{inputs}/huge.vrt"},
-                                 r"huge\.vrt: 1000000 x 1000000 posts would need about 300000\.0 GB of memory, "
+                                 rf"huge\.vrt: 1000000 x 1000000 posts would need about "
+                                 rf"{re.escape(f'{1e12 * BYTES_PER_POST / 1e9:.1f}')} GB of memory, "
                                  r"[0-9.]+ GB is available: crop the DEM \(gdal_translate -srcwin, or QGIS "
                                  r"Raster > Extraction > Clip\) or resample it", BOTH),
     # tolerances (test_qgis_process.py runs the increasing and non-numeric ones)
@@ -110,32 +113,6 @@ CASES = {
 }
 RUNS = [(name, variant) for name, case in CASES.items() for variant in case.variants]
 LOCKED = {"output-folder-read-only"}
-
-
-def tif(path, z, gt=(500000.0, 10.0, 0.0, 4000000.0, 0.0, -10.0), nodata=None, crs=True):
-    z = np.asarray(z, np.float32)
-    ds = gdal.GetDriverByName("GTiff").Create(str(path), z.shape[1], z.shape[0], 1, gdal.GDT_Float32)
-    ds.SetGeoTransform(gt)
-    if crs:
-        srs = osr.SpatialReference()
-        srs.ImportFromEPSG(32610)
-        ds.SetProjection(srs.ExportToWkt())
-    if nodata is not None:
-        ds.GetRasterBand(1).SetNoDataValue(nodata)
-    ds.GetRasterBand(1).WriteArray(z)
-    ds = None
-    return path
-
-
-def vector(path, driver):
-    srs = osr.SpatialReference()
-    srs.ImportFromEPSG(32610)
-    ds = ogr.GetDriverByName(driver).CreateDataSource(str(path))
-    layer = ds.CreateLayer("points", srs, ogr.wkbPoint)
-    feature = ogr.Feature(layer.GetLayerDefn())
-    feature.SetGeometry(ogr.CreateGeometryFromWkt("POINT (500005 3999995)"))
-    layer.CreateFeature(feature)
-    ds = None
 
 
 def sample_crop(rows=80, cols=80):

@@ -2,8 +2,8 @@
 """Rasterise triangles over the DEM posts and measure their four error regions.
 
 All triangles of a batch are done at once: count the posts of every triangle
-(Pick's theorem), then fill flat arrays of (triangle, row, col), then reduce
-per triangle. Vertices are posts, so every inside/edge test is exact integer
+(Pick's theorem, for batches of bounded size), fill flat arrays of (triangle,
+row, col), then reduce per triangle. Vertices are posts, so every inside/edge test is exact integer
 arithmetic; only heights are floating point.
 
 A large triangle's interior is searched branch-and-bound over 8 x 8 tiles of
@@ -63,15 +63,6 @@ class Grid:
 def orient(r0, c0, r1, c1, r2, c2):
     """Twice the signed area, positive when counter-clockwise on the map (x=col, y=-row)."""
     return (r1 - r0) * (c2 - c0) - (c1 - c0) * (r2 - r0)
-
-
-def post_counts(R, C):
-    """Posts in each closed lattice triangle: Pick's theorem, I + B = A + B/2 + 1."""
-    twice_area = orient(R[:, 0], C[:, 0], R[:, 1], C[:, 1], R[:, 2], C[:, 2])
-    boundary = (np.gcd(np.abs(R[:, 1] - R[:, 0]), np.abs(C[:, 1] - C[:, 0]))
-                + np.gcd(np.abs(R[:, 2] - R[:, 1]), np.abs(C[:, 2] - C[:, 1]))
-                + np.gcd(np.abs(R[:, 0] - R[:, 2]), np.abs(C[:, 0] - C[:, 2])))
-    return (twice_area + boundary) // 2 + 1
 
 
 def runs(counts):
@@ -180,7 +171,7 @@ def triangle_stats(grid, R, C, Z, exact_edge, own_edge, is_cancelled=None, full=
     valid_vertices = vv[0] + vv[1] + vv[2]
     twice_area = area.astype(np.int64)
     boundary = sum(np.gcd(np.abs(dr[k]), np.abs(dc[k])).astype(np.int64) for k in range(3))
-    counts = (twice_area + boundary) // 2 + 1  # Pick's theorem, as in post_counts
+    counts = (twice_area + boundary) // 2 + 1  # posts per closed triangle, by Pick's theorem
     large = np.zeros(m, bool) if full else counts > _LARGE_POSTS
     for index, measure, size in ((np.flatnonzero(~large), _measure_small, counts),
                                  (np.flatnonzero(large), _measure_large, counts // 4)):

@@ -54,7 +54,7 @@ def main(argv=None):
     scale_name = f"{os.path.basename(SCALE_DEM)}" + (f" (top-left {scale_size}^2 crop)" if smoke else "")
     say("modern anchors")
     rows = []
-    for terrain, (name, r, c, aoi) in WINDOWS.items():
+    for terrain, (name, r, c, _) in WINDOWS.items():
         rows += anchors.compare(f"{terrain} window", *window(name, r, c, 75), (80, 40, 20, 10), repeat)
     z, valid, spacing = window(SCALE_DEM, 0, 0, scale_size)
     rows += anchors.compare(scale_name, z, valid, spacing, SCALE_SERIES, repeat)

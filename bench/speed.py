@@ -7,8 +7,6 @@ import sys
 import tempfile
 import time
 
-import numpy as np
-
 from core import build_hierarchy, read_dem, write_geopackage
 
 from .anchors import delatin_mesh

@@ -135,7 +135,8 @@ def initial_triangulation(grid, initial):
     if points.ndim != 2 or points.shape[1] != 2 or len(points) < 3:
         raise InputError(f"initial points: expected an (n >= 3, 2) array of (row, col), got shape {points.shape}")
     if triangles.ndim != 2 or triangles.shape[1] != 3 or len(triangles) < 1:
-        raise InputError(f"initial triangles: expected an (m >= 1, 3) array of point indices, got shape {triangles.shape}")
+        raise InputError("initial triangles: expected an (m >= 1, 3) array of point indices, "
+                         f"got shape {triangles.shape}")
     if not (np.issubdtype(points.dtype, np.integer) and np.issubdtype(triangles.dtype, np.integer)):
         raise InputError("initial: expected integer posts and indices (vertices are DEM posts)")
     points, triangles = points.astype(np.int64), triangles.astype(np.int64)

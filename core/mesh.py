@@ -259,24 +259,25 @@ class Mesh:
         E = np.where(take, e_nb, e_own)
         EA = np.where(take, a_nb, a_own).astype(np.int64)
         emax = np.maximum(err[:, 0], row_max(E))
-        return {"I": err[:, 0], "IA": arg[:, 0].astype(np.int64), "E": E, "EA": EA, "emax": emax, "nb": nb, "ne": ne}
+        return {"interior": err[:, 0], "IA": arg[:, 0].astype(np.int64), "E": E, "EA": EA, "emax": emax,
+                "nb": nb, "ne": ne}
 
     # -- planning a pass ---------------------------------------------------------
     def plan(self, ids, s, tol, allowed=None):
         """Split points and pattern of every failing triangle `ids`, all at once."""
         g = self.grid
         m = len(ids)
-        I, E, EA, emax = s["I"], s["E"], s["EA"], s["emax"]
+        interior, E, EA, emax = s["interior"], s["E"], s["EA"], s["emax"]
         if self.defloriani:
             # One split point: the interior post of largest error; a post on an edge only once
             # the interior is within the tolerance (edges are otherwise never refined).
-            sig_c = I > tol
+            sig_c = interior > tol
             sig_own = (np.argmax(E, axis=1)[:, None] == np.arange(3)) & ~sig_c[:, None]
         else:
             floor = np.maximum(tol, self.fraction * emax)[:, None] if self.percent else tol
             # Significant above the floor, and never at or below the tolerance.
             sig_own = (E > tol) & (E >= floor)
-            sig_c = (I > tol) & (I >= (floor[:, 0] if self.percent else tol))
+            sig_c = (interior > tol) & (interior >= (floor[:, 0] if self.percent else tol))
         sig_own &= EA >= 0
         self.slots(ids)
         pos = self.position_in(ids, s["nb"])
@@ -305,7 +306,7 @@ class Mesh:
                                          self.start_R[anc], self.start_C[anc]) >= g.near
             self._reject(sig, rejected, t[far], k[far], pos_s, ne)
 
-        use_c = self._use_centre(sig, sig_c, I, E)
+        use_c = self._use_centre(sig, sig_c, interior, E)
         kind, rot = _kinds(sig, use_c)
         p = {"ids": ids, "Rv": Rv, "Cv": Cv, "EA": EA, "centre_post": s["IA"].copy(), "sig": sig,
              "kind": kind, "rot": rot}
@@ -320,7 +321,7 @@ class Mesh:
                 raise RuntimeError("internal error: a split with no bent edge turned a triangle over")
             self._reject(sig, rejected, t, k, pos_s, ne)
             rows = np.unique(np.concatenate([t, pos_s[t, k][in_pass[t, k]]]))
-            use_c = self._use_centre(sig, sig_c, I, E)
+            use_c = self._use_centre(sig, sig_c, interior, E)
             kind[rows], rot[rows] = _kinds(sig[rows], use_c[rows])
 
         if rejected.any():
@@ -341,11 +342,11 @@ class Mesh:
             sig[a, b] = False
             rejected[a, b] = True
 
-    def _use_centre(self, sig, sig_c, I, E):
+    def _use_centre(self, sig, sig_c, interior, E):
         n_edges = row_count(sig)
         if self.centre_edge_rule:
             # Option 1: with one split edge, the centre must be at least as significant.
-            with_one = sig_c & (I >= row_max(np.where(sig, E, -np.inf)))
+            with_one = sig_c & (interior >= row_max(np.where(sig, E, -np.inf)))
         else:
             with_one = sig_c
         return np.where(n_edges == 0, sig_c, (n_edges == 1) & with_one)
@@ -372,8 +373,8 @@ class Mesh:
                 sel = np.flatnonzero(kind[check] == k)
                 if len(sel):
                     r, c = _children(XR[sel], XC[sel], k)
-                    flipped = (orient(r[..., 0], c[..., 0], r[..., 1], c[..., 1], r[..., 2], c[..., 2]) <= 0).any(axis=1)
-                    bad[check[sel[flipped]]] = True
+                    area = orient(r[..., 0], c[..., 0], r[..., 1], c[..., 1], r[..., 2], c[..., 2])
+                    bad[check[sel[(area <= 0).any(axis=1)]]] = True
         return bad
 
     def _columns(self, p, rows):

@@ -3,8 +3,8 @@
 
 All triangles of a batch are done at once: count the posts of every triangle
 (Pick's theorem, for batches of bounded size), fill flat arrays of (triangle,
-row, col), then reduce per triangle. Vertices are posts, so every inside/edge test is exact integer
-arithmetic; only heights are floating point.
+row, col), then reduce per triangle. Vertices are posts, so every inside/edge
+test is exact integer arithmetic; only heights are floating point.
 
 A large triangle's interior is searched branch-and-bound over 8 x 8 tiles of
 posts: a tile whose height range cannot beat the error found so far is never
@@ -194,22 +194,22 @@ def triangle_stats(grid, R, C, Z, exact_edge, own_edge, is_cancelled=None, full=
 
 
 def _per_post(tri, t):
-    """The triangle fields of each post (t: triangle of each post), as rows."""
+    """(tri_i, tri_f): the integer and float fields of each post's triangle (t), as rows."""
     return np.take(tri["ints"], t, axis=1), np.take(tri["floats"], t, axis=1)
 
 
-def _surface(I, F, row, col):
-    """Edge functions and the TIN's height at posts; I, F from _per_post."""
-    w = [I[k] * col - I[3 + k] * row + I[6 + k] for k in range(3)]
-    area = I[9]
+def _surface(tri_i, tri_f, row, col):
+    """Edge functions and the TIN's height at posts; tri_i, tri_f from _per_post."""
+    w = [tri_i[k] * col - tri_i[3 + k] * row + tri_i[6 + k] for k in range(3)]
+    area = tri_i[9]
     # Barycentric weights w/D are correctly rounded rationals, so a post on a shared
     # edge interpolates to the same bits from both triangles.
-    surface = (w[1] / area) * F[0]
-    surface += (w[2] / area) * F[1]
-    surface += (w[0] / area) * F[2]
+    surface = (w[1] / area) * tri_f[0]
+    surface += (w[2] / area) * tri_f[1]
+    surface += (w[0] / area) * tri_f[2]
     # A flat triangle is exactly its height (the weights' rounding would leave ~1e-13).
-    flat = I[12].astype(bool)
-    surface[flat] = F[0][flat]
+    flat = tri_i[12].astype(bool)
+    surface[flat] = tri_f[0][flat]
     return w, surface
 
 
@@ -221,11 +221,11 @@ def _errors(grid, surface, row, col):
     return post, valid, error
 
 
-def _regions(grid, tri, t, I, F, row, col, w):
+def _regions(grid, tri, t, tri_i, tri_f, row, col, w):
     """Region of each post: the nearest edge closer than one spacing, else the interior;
     NONE for vertices. Also the on-edge bits (bit k: exactly on edge k)."""
-    d = [np.abs(w[k]) * F[3 + k] for k in range(3)]
-    _drop_past_ends(grid, tri, t, I, F, row, col, d)
+    d = [np.abs(w[k]) * tri_f[3 + k] for k in range(3)]
+    _drop_past_ends(grid, tri, t, tri_i, tri_f, row, col, d)
     d0, d1, d2 = d
     region = np.where(d0 <= d1, np.where(d0 <= d2, EDGE0, EDGE2), np.where(d1 <= d2, EDGE1, EDGE2)).astype(np.int8)
     region[np.minimum(np.minimum(d0, d1), d2) >= 1.0] = INTERIOR
@@ -237,13 +237,13 @@ def _regions(grid, tri, t, I, F, row, col, w):
 _TWO_OR_MORE = np.array([False, False, False, True, False, True, True, True])
 
 
-def _drop_past_ends(grid, tri, t, I, F, row, col, d):
+def _drop_past_ends(grid, tri, t, tri_i, tri_f, row, col, d):
     """A post near the line of an edge but past its end (at an obtuse corner) is not near it."""
-    dy, dx = (row - I[13]) * grid.dy, (col - I[14]) * grid.dx
-    i = np.flatnonzero(dx * dx + dy * dy < F[6])
+    dy, dx = (row - tri_i[13]) * grid.dy, (col - tri_i[14]) * grid.dx
+    i = np.flatnonzero(dx * dx + dy * dy < tri_f[6])
     if not len(i):
         return
-    o = I[11][i]
+    o = tri_i[11][i]
     corner = tri["corner"][t[i]]
     px, py = dx[i], dy[i]
     # Edge o starts at the corner, edge o-1 ends there: past them means projecting outside.
@@ -282,13 +282,13 @@ def _measure_small(grid, tri):
     sse, count, n_valid = np.zeros(m), np.zeros(m, np.int64), tri["valid_vertices"].astype(np.int64)
     if not len(t):
         return np.full((m, 4), -1.0), np.full((m, 4), -1, np.int64), sse, count, n_valid
-    I, F = _per_post(tri, t)
-    w, surface = _surface(I, F, row, col)
+    tri_i, tri_f = _per_post(tri, t)
+    w, surface = _surface(tri_i, tri_f, row, col)
     post, valid, error = _errors(grid, surface, row, col)
-    region, bits = _regions(grid, tri, t, I, F, row, col, w)
+    region, bits = _regions(grid, tri, t, tri_i, tri_f, row, col, w)
     top, found, starts = _region_maxima(t, region, error, post, m, raster_order=True)
     present = t[starts]
-    counted = valid & ((bits & I[10]) == 0)
+    counted = valid & ((bits & tri_i[10]) == 0)
     sse[present] = np.add.reduceat(np.where(counted, error * error, 0.0), starts)
     count[present] = np.add.reduceat(counted, starts)
     n_valid[present] += np.add.reduceat(valid, starts)
@@ -334,13 +334,14 @@ def _measure_large(grid, tri):
     row = r0[rim][tile] + k_in // wd[tile]
     col = c0[rim][tile] + k_in % wd[tile]
     t = tt[rim][tile]
-    I, F = _per_post(tri, t)
-    w, surface = _surface(I, F, row, col)
+    tri_i, tri_f = _per_post(tri, t)
+    w, surface = _surface(tri_i, tri_f, row, col)
     inside = (w[0] >= 0) & (w[1] >= 0) & (w[2] >= 0)
-    t, row, col, surface, I, F = t[inside], row[inside], col[inside], surface[inside], I[:, inside], F[:, inside]
+    t, row, col, surface = t[inside], row[inside], col[inside], surface[inside]
+    tri_i, tri_f = tri_i[:, inside], tri_f[:, inside]
     w = [wk[inside] for wk in w]
     post, valid, error = _errors(grid, surface, row, col)
-    region, _ = _regions(grid, tri, t, I, F, row, col, w)
+    region, _ = _regions(grid, tri, t, tri_i, tri_f, row, col, w)
     top, found, _ = _region_maxima(t, region, error, post, m, raster_order=False)
 
     # The interior: tiles in decreasing order of the largest error they could hold,
@@ -349,9 +350,9 @@ def _measure_large(grid, tri):
     tile_id = ti[inner] * tile_cols + tj[inner]
     t_in = tt[inner]
     plane = []
-    I, F = _per_post(tri, t_in)
+    tri_i, tri_f = _per_post(tri, t_in)
     for r, c in corners:
-        _, s = _surface(I, F, r[inner], c[inner])
+        _, s = _surface(tri_i, tri_f, r[inner], c[inner])
         plane.append(s)
     lo = np.minimum(np.minimum(plane[0], plane[1]), np.minimum(plane[2], plane[3]))
     hi = np.maximum(np.maximum(plane[0], plane[1]), np.maximum(plane[2], plane[3]))

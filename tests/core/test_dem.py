@@ -43,8 +43,7 @@ def write_tif(path, array, gt=(500000.0, 10.0, 0.0, 4000000.0, 0.0, -10.0), epsg
 
 
 def make_tif(path, array, **kwargs):
-    ds = write_tif(path, array, **kwargs)
-    ds = None
+    write_tif(path, array, **kwargs)  # the dataset is closed (and written) when dropped
     return str(path)
 
 

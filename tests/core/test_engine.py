@@ -167,7 +167,8 @@ def test_small_and_flat_grids():
     h = build_hierarchy(flat, None, (90, 90), TOLERANCES)
     check_hierarchy(h, flat, None)
     assert all(level.n_triangles == 2 and level.error == 0 for level in h.levels)
-    nan = np.where(np.add.outer(np.arange(30), np.arange(30)) % 7 == 0, np.nan, np.add.outer(np.arange(30.0), np.arange(30.0)) ** 2)
+    bowl = np.add.outer(np.arange(30.0), np.arange(30.0)) ** 2
+    nan = np.where(np.add.outer(np.arange(30), np.arange(30)) % 7 == 0, np.nan, bowl)
     h = build_hierarchy(nan, None, (30, 30), (50, 10, 2))
     check_hierarchy(h, nan, None)
 

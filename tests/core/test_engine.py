@@ -211,3 +211,13 @@ def test_given_initial_triangulation():
 def test_bad_input_is_named(z, valid, spacing, tolerances, kw, message):
     with pytest.raises(InputError, match=message):
         build_hierarchy(z, valid, spacing, tolerances, **kw)
+
+
+def test_the_core_runs_without_qgis():
+    import subprocess
+    import sys
+
+    code = ("import sys, core, core.__main__\n"
+            "assert not [m for m in sys.modules if m.split('.')[0] in ('qgis', 'PyQt5')], 'the core imported QGIS'\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=str(data.REPO))
+    assert done.returncode == 0, done.stderr

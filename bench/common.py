@@ -15,7 +15,9 @@ from core.mesh import sliver
 from core.raster_stats import Grid, orient, rasterise
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-DEM = os.environ.get("AHT_DEM_DIR") or os.path.join(os.path.dirname(REPO), "shared", "dem")
+# $AHT_DEM_DIR, else shared/dem beside the repository, else the workplace's own copy.
+_CANDIDATES = (os.path.join(os.path.dirname(REPO), "shared", "dem"), "/work/shared/dem")
+DEM = os.environ.get("AHT_DEM_DIR") or next((p for p in _CANDIDATES if os.path.isdir(p)), _CANDIDATES[0])
 # The paper-like 75 x 75 windows of MANIFEST.md, with the AOIs of the paper they stand for.
 WINDOWS = {
     "plateaus": ("S17W069.hgt", 600, 960, "AOI 1-2"),

@@ -31,8 +31,22 @@ def main(argv=None):
                         help="a centre joins an edge split only if at least as significant as the edge "
                              "point (edge), or by the usual rule (usual)")
     parser.add_argument("--max-triangles", type=int, default=0, help="cap per level (default 0: no cap)")
+    parser.add_argument("--start", choices=("grid", "rectangle"), default="grid",
+                        help="start from a grid of cells (default) or from the rectangle split in two (the paper)")
+    parser.add_argument("--cell", type=int, default=0,
+                        help="grid cell size in posts (default 0: chosen from the DEM)")
+    parser.add_argument("--no-flips", dest="flips", action="store_false",
+                        help="no edge flips inside parents")
+    parser.add_argument("--no-guard", dest="guard", action="store_false",
+                        help="do not cut thin triangles at their longest edge")
+    parser.add_argument("--no-worst-first", dest="worst_first", action="store_false",
+                        help="split every failing triangle in each pass, not only the worst around them")
+    parser.add_argument("--paper", action="store_true",
+                        help="the paper's algorithm exactly: --start rectangle --no-flips --no-guard --no-worst-first")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress indicator")
     args = parser.parse_args(argv)
+    if args.paper:
+        args.start, args.flips, args.guard, args.worst_first = "rectangle", False, False, False
 
     cancel = _CtrlC()
     show = _Progress(enabled=not args.quiet and sys.stderr.isatty())
@@ -45,7 +59,9 @@ def main(argv=None):
         with cancel:
             h = build_hierarchy(dem.z, dem.valid, dem.spacing, tolerances, method=args.method,
                                 significance=args.significance, percent=args.percent, centre=args.centre,
-                                max_triangles=args.max_triangles, progress=show.phase("triangulating", 0.0, 0.8),
+                                max_triangles=args.max_triangles, start=args.start, cell=args.cell,
+                                flips=args.flips, guard=args.guard, worst_first=args.worst_first,
+                                progress=show.phase("triangulating", 0.0, 0.8),
                                 is_cancelled=cancel)
             write_geopackage(args.output, h, dem, progress=show.phase("writing", 0.8, 1.0), is_cancelled=cancel,
                              log=show.log)

@@ -11,9 +11,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 # Codes of Level.split: the pattern of the paper's Figure 2 that created a
-# triangle ("initial" for the triangles the run started from).
-SPLIT_NAMES = ("initial", "centre", "edge_centre", "edge", "two_edges", "three_edges")
-INITIAL, CENTRE, EDGE_CENTRE, EDGE, TWO_EDGES, THREE_EDGES = range(len(SPLIT_NAMES))
+# triangle ("initial" for the triangles the run started from, "flipped" for one made by
+# trading the diagonal of two triangles of the same parent).
+SPLIT_NAMES = ("initial", "centre", "edge_centre", "edge", "two_edges", "three_edges", "flipped")
+INITIAL, CENTRE, EDGE_CENTRE, EDGE, TWO_EDGES, THREE_EDGES, FLIPPED = range(len(SPLIT_NAMES))
 
 
 @dataclass(frozen=True, eq=False)

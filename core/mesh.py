@@ -1,63 +1,37 @@
 # SPDX-License-Identifier: GPL-2.0-or-later
 """The triangulation being refined, as flat arrays, and one level's split passes.
 
-A pass handles every failing triangle at once: region errors -> significant
-split points (shared across edges) -> the patterns of the paper's Figure 2 ->
-children -> neighbours -> the children's region errors (raster_stats).
+A pass handles its failing triangles at once: region errors -> significant split
+points (shared across edges) -> the patterns of the paper's Figure 2 -> children
+-> neighbours -> the children's region errors (raster_stats) -> flips (flips).
 """
 import numpy as np
 
-from . import hierarchy as H
+from . import guard, hierarchy as H, schedule
 from .errors import Cancelled
+from .flips import flip, flip_unmeasured
+from .geometry import distance_to_triangles, sliver
 from .inputs import filled_heights
+from .patterns import (CENTRE, EDGE_CENTRE, LINKS, N_CHILDREN, NONE, SPLIT_CODE, TEMPLATES, TWO_A, TWO_B,
+                       children, kinds, row_count, row_max)
 from .raster_stats import orient, triangle_stats
-
-# Pattern kinds. Children are triples of columns of [v0, v1, v2, p0, p1, p2, c]:
-# v the corners, p_k the split point of edge v_k-v_k+1, c the centre point; the
-# triangle is first rotated so that its split edges come first.
-NONE, CENTRE, EDGE_CENTRE, EDGE, TWO_A, TWO_B, THREE = range(7)
-TEMPLATES = {
-    CENTRE: ((0, 1, 6), (1, 2, 6), (2, 0, 6)),
-    EDGE_CENTRE: ((0, 3, 6), (3, 1, 6), (1, 2, 6), (2, 0, 6)),
-    EDGE: ((0, 3, 2), (3, 1, 2)),
-    TWO_A: ((3, 1, 4), (0, 3, 4), (0, 4, 2)),  # the quadrilateral cut along v0-p1
-    TWO_B: ((3, 1, 4), (3, 4, 2), (0, 3, 2)),  # ... or along p0-v2
-    THREE: ((0, 3, 5), (3, 1, 4), (5, 4, 2), (3, 4, 5)),
-}
-SPLIT_CODE = np.array([H.INITIAL, H.CENTRE, H.EDGE_CENTRE, H.EDGE, H.TWO_EDGES, H.TWO_EDGES, H.THREE_EDGES], np.int8)
-N_CHILDREN = np.array([0] + [len(TEMPLATES[k]) for k in range(1, 7)])
-
-
-def _link_tables():
-    """For each template, what lies across each child edge: a sibling's edge, or a
-    piece of the parent's edge j (half 0: from v_j, or all of it; half 1: to v_j+1)."""
-    outer = {(0, 1): (0, 0), (0, 3): (0, 0), (3, 1): (0, 1), (1, 2): (1, 0), (1, 4): (1, 0), (4, 2): (1, 1),
-             (2, 0): (2, 0), (2, 5): (2, 0), (5, 0): (2, 1)}
-    tables = {}
-    for kind, tpl in TEMPLATES.items():
-        edges = [((a, b), (b, d), (d, a)) for a, b, d in tpl]
-        sib = np.full((len(tpl), 3, 2), -1)
-        out = np.full((len(tpl), 3, 2), -1)
-        for c, child in enumerate(edges):
-            for e, (u, v) in enumerate(child):
-                if (u, v) in outer:
-                    out[c, e] = outer[(u, v)]
-                else:
-                    sib[c, e] = next((c2, e2) for c2, other in enumerate(edges) for e2, uv in enumerate(other)
-                                     if uv == (v, u))
-        tables[kind] = (sib, out)
-    return tables
-
-
-LINKS = _link_tables()
 
 
 class Mesh:
-    """Triangles as flat arrays; `live` lists the ids of the current triangulation."""
+    """Triangles as flat arrays; `live` lists the ids of the current triangulation.
 
-    def __init__(self, grid, method, significance, fraction, centre, is_cancelled):
+    flips: Delaunay flips inside each parent after every pass (flips.py). The
+    adaptive method also takes guard (thin triangles bisected, guard.py) and
+    worst_first (schedule.py)."""
+
+    def __init__(self, grid, method, significance, fraction, centre, is_cancelled, flips=False, guard=False,
+                 worst_first=False):
         self.grid = grid
         self.defloriani = method == "defloriani"
+        self.flips = flips
+        self.guard = guard and not self.defloriani
+        self.worst_first = worst_first and not self.defloriani
+        self.levels_done = 0
         self.percent = significance == "percent"
         self.fraction = fraction
         self.centre_edge_rule = centre == "edge" and not self.defloriani
@@ -182,15 +156,18 @@ class Mesh:
     def measure(self, ids, full=False):
         for lo in range(0, len(ids), 1 << 16):  # bounds the per-triangle temporaries
             part = ids[lo:lo + (1 << 16)]
-            V = self.V[part]
-            R, C, Z = self.pr[V], self.pc[V], self.pz[V]
-            border = self.N[part] < 0
-            exact = border | self.defloriani
-            # Each shared edge is owned, for the RMSE, by the side that runs it "forward".
-            R1, C1 = R[:, [1, 2, 0]], C[:, [1, 2, 0]]
-            own = border | (R < R1) | ((R == R1) & (C < C1))
-            e, a, sse, cnt, nvalid = triangle_stats(self.grid, R, C, Z, exact, own, self.is_cancelled, full)
-            self.err[part], self.arg[part], self.sse[part], self.cnt[part], self.nvalid[part] = e, a, sse, cnt, nvalid
+            stats = self.stats(self.V[part], self.N[part], full)
+            self.err[part], self.arg[part], self.sse[part], self.cnt[part], self.nvalid[part] = stats
+
+    def stats(self, V, N, full=False):
+        """triangle_stats of triangles with corners V and neighbours N (-1: the border)."""
+        R, C, Z = self.pr[V], self.pc[V], self.pz[V]
+        border = N < 0
+        exact = border | self.defloriani
+        # Each shared edge is owned, for the RMSE, by the side that runs it "forward".
+        R1, C1 = R[:, [1, 2, 0]], C[:, [1, 2, 0]]
+        own = border | (R < R1) | ((R == R1) & (C < C1))
+        return triangle_stats(self.grid, R, C, Z, exact, own, self.is_cancelled, full)
 
     def twice_area(self, ids):
         V = self.V[ids]
@@ -210,21 +187,28 @@ class Mesh:
         while True:
             self.check_cancel()
             candidates = self.failing(candidates, tol)
-            state = self.region_errors(candidates)
             area = int(self.twice_area(candidates).sum())
             failing0 = failing0 or max(area, 1)
             done = max(done, 1.0 - area / failing0)
             progress(done)
             if len(candidates) == 0:
                 break
-            plan = self.plan(candidates, state, tol)
+            if self.guard:  # a thin triangle's longest edge may split the triangle across it
+                candidates = np.union1d(candidates, guard.neighbours(self, candidates))
+            state = self.region_errors(candidates)
+            allowed = schedule.worst_first(self, candidates, state) if self.worst_first else None
+            plan = self.plan(candidates, state, tol, allowed)
             self.check_cancel()
             if cap and self.count_after(plan) > cap:
                 met = False
-                plan = self.capped_plan(candidates, state, tol, cap)
+                plan = self.capped_plan(candidates, state, tol, cap, allowed)
                 if plan is None:
                     break
-            candidates = self.apply(candidates, plan)
+            candidates, children = self.apply(candidates, plan)
+            if self.flips:
+                # Under a cap the level may stop failing: then no flip may raise an error.
+                changed = flip(self, children, tol, same_parent=not self.free, keep_failing=met)
+                candidates = np.union1d(candidates, changed)
             passes += 1
             created += int(N_CHILDREN[plan["kind"]].sum())
             if not met:
@@ -235,8 +219,15 @@ class Mesh:
         snapshot = self.snapshot(tol, met, passes, created)
         self.check_cancel()
         self.compact()
+        self.levels_done += 1
         self.begin_level()
         return snapshot
+
+    @property
+    def free(self):
+        """Level 1 has no level above to nest in: with flips on, its triangles flip across the
+        start's triangles, and its bends need not stay near them."""
+        return self.flips and self.levels_done == 0
 
     def failing(self, ids, tol):
         """Those of `ids` with an error above `tol` in one of their four regions."""
@@ -264,33 +255,36 @@ class Mesh:
 
     # -- planning a pass ---------------------------------------------------------
     def plan(self, ids, s, tol, allowed=None):
-        """Split points and pattern of every failing triangle `ids`, all at once."""
+        """Split points and pattern of every failing triangle `ids`, all at once. allowed: the
+        triangles that may split in this pass (None: all); an edge splits only if both sides may."""
         g = self.grid
         m = len(ids)
         interior, E, EA, emax = s["interior"], s["E"], s["EA"], s["emax"]
-        if self.defloriani:
-            # One split point: the interior post of largest error; a post on an edge only once
-            # the interior is within the tolerance (edges are otherwise never refined).
-            sig_c = interior > tol
-            sig_own = (np.argmax(E, axis=1)[:, None] == np.arange(3)) & ~sig_c[:, None]
-        else:
-            floor = np.maximum(tol, self.fraction * emax)[:, None] if self.percent else tol
-            # Significant above the floor, and never at or below the tolerance.
-            sig_own = (E > tol) & (E >= floor)
-            sig_c = (interior > tol) & (interior >= (floor[:, 0] if self.percent else tol))
-        sig_own &= EA >= 0
         self.slots(ids)
         pos = self.position_in(ids, s["nb"])
         ne = s["ne"]
         in_pass = pos >= 0
         pos_s = np.maximum(pos, 0)
-        # A split point on an edge splits the triangles on both sides; an edge whose
-        # other side is not failing (or not allowed, under a cap) stays whole.
-        sig = sig_own | (in_pass & sig_own[pos_s, ne])
-        sig &= in_pass | (s["nb"] < 0)
-        if allowed is not None:
-            sig &= allowed[:, None] & (allowed[pos_s] | ~in_pass)
-            sig_c = sig_c & allowed
+        border = s["nb"] < 0
+        if self.defloriani:
+            sig, sig_c = self._one_point(s, tol, allowed, in_pass, pos_s, border)
+        else:
+            floor = np.maximum(tol, self.fraction * emax)[:, None] if self.percent else tol
+            # Significant above the floor, and never at or below the tolerance.
+            sig_own = (E > tol) & (E >= floor) & (EA >= 0)
+            sig_c = (interior > tol) & (interior >= (floor[:, 0] if self.percent else tol))
+            # A split point on an edge splits the triangles on both sides; an edge whose
+            # other side is not failing (or may not split) stays whole.
+            sig = sig_own | (in_pass & sig_own[pos_s, ne])
+            sig &= in_pass | border
+            if allowed is not None:
+                sig &= allowed[:, None] & (allowed[pos_s] | ~in_pass)
+                sig_c = sig_c & allowed
+            if self.worst_first:
+                schedule.hold_back(sig, sig_c, interior, E, in_pass, pos_s, ne)
+            if self.guard:
+                EA = EA.copy()  # the guard's points are not the regions' maxima
+                guard.bisect_longest(self, ids, sig, sig_c, EA, in_pass, pos_s, ne, border)
 
         V = self.V[ids]
         Rv, Cv = self.pr[V], self.pc[V]
@@ -299,15 +293,15 @@ class Mesh:
         # bend may leave the level's parent by less than one post spacing, no more.
         bent = sig & (w != 0)
         rejected = np.zeros_like(sig)
-        if bent.any():
+        if bent.any() and not self.free:
             t, k = np.nonzero(bent & (w < 0))
             anc = self.anc[ids[t]]
-            far = _distance_to_triangles(g, EA[t, k] // g.cols, EA[t, k] % g.cols,
-                                         self.start_R[anc], self.start_C[anc]) >= g.near
+            far = distance_to_triangles(g, EA[t, k] // g.cols, EA[t, k] % g.cols,
+                                        self.start_R[anc], self.start_C[anc]) >= g.near
             self._reject(sig, rejected, t[far], k[far], pos_s, ne)
 
         use_c = self._use_centre(sig, sig_c, interior, E)
-        kind, rot = _kinds(sig, use_c)
+        kind, rot = kinds(sig, use_c)
         p = {"ids": ids, "Rv": Rv, "Cv": Cv, "EA": EA, "centre_post": s["IA"].copy(), "sig": sig,
              "kind": kind, "rot": rot}
         rows = np.arange(m)
@@ -322,7 +316,7 @@ class Mesh:
             self._reject(sig, rejected, t, k, pos_s, ne)
             rows = np.unique(np.concatenate([t, pos_s[t, k][in_pass[t, k]]]))
             use_c = self._use_centre(sig, sig_c, interior, E)
-            kind[rows], rot[rows] = _kinds(sig[rows], use_c[rows])
+            kind[rows], rot[rows] = kinds(sig[rows], use_c[rows])
 
         if rejected.any():
             # A triangle left with nothing to split takes a rejected point inside it as its centre.
@@ -336,6 +330,29 @@ class Mesh:
                 p["centre_post"][t] = EA[t, k]
                 kind[t], rot[t] = CENTRE, 0
         return p
+
+    def _one_point(self, s, tol, allowed, in_pass, pos_s, border):
+        """De Floriani et al. 1984: one point per triangle and pass, the interior post of largest
+        error (three children), or once the interior is within the tolerance the worst edge's
+        post, when the triangle across chose the same edge (two children on each side)."""
+        interior, E, EA, ne = s["interior"], s["E"], s["EA"], s["ne"]
+        sig_c = interior > tol
+        # The worst edge by (error, smaller post): the same choice seen from either side.
+        key = np.where(EA >= 0, E, -np.inf)
+        worst = np.zeros(len(key), np.int64)
+        at = np.arange(len(key))
+        for j in (1, 2):
+            k0, p0 = key[at, worst], EA[at, worst]
+            worst = np.where((key[:, j] > k0) | ((key[:, j] == k0) & (EA[:, j] < p0)), j, worst)
+        want = (worst[:, None] == np.arange(3)) & ~sig_c[:, None] & (key > tol)
+        if allowed is not None:
+            want &= allowed[:, None]
+            sig_c = sig_c & allowed
+        sig = want & ((in_pass & want[pos_s, ne]) | border)
+        if allowed is None and not sig.any() and not sig_c.any():
+            # Ties can leave every worst edge unmatched: let the edges go, two points at most.
+            sig = (want | (in_pass & want[pos_s, ne])) & (in_pass | border)
+        return sig, sig_c
 
     def _reject(self, sig, rejected, t, k, pos_s, ne):
         for a, b in ((t, k), (pos_s[t, k], ne[t, k])):
@@ -361,7 +378,7 @@ class Mesh:
             XR, XC = self._columns(p, two)
             score = []
             for k in (TWO_A, TWO_B):
-                r, c = _children(XR, XC, k)
+                r, c = children(XR, XC, k)
                 ok = (orient(r[..., 0], c[..., 0], r[..., 1], c[..., 1], r[..., 2], c[..., 2]) > 0).all(axis=1)
                 score.append(np.where(ok, sliver(self.grid, r, c).max(axis=1), np.inf))
             kind[two] = np.where(score[1] < score[0], TWO_B, TWO_A)
@@ -372,7 +389,7 @@ class Mesh:
             for k in TEMPLATES:
                 sel = np.flatnonzero(kind[check] == k)
                 if len(sel):
-                    r, c = _children(XR[sel], XC[sel], k)
+                    r, c = children(XR[sel], XC[sel], k)
                     area = orient(r[..., 0], c[..., 0], r[..., 1], c[..., 1], r[..., 2], c[..., 2])
                     bad[check[sel[(area <= 0).any(axis=1)]]] = True
         return bad
@@ -392,15 +409,16 @@ class Mesh:
         kind = plan["kind"]
         return len(self.live) - int((kind != NONE).sum()) + int(N_CHILDREN[kind].sum())
 
-    def capped_plan(self, ids, s, tol, cap):
-        """Split only the worst triangles, as many as keep the level within `cap` (None: not one)."""
+    def capped_plan(self, ids, s, tol, cap, within=None):
+        """Split only the worst triangles (of those `within` may split), as many as keep the
+        level within `cap` (None: not one)."""
         order = np.argsort(-s["emax"], kind="stable")
         lo, hi, best = 0, len(ids), None  # splitting the `lo` worst fits, the `hi` worst does not
         while hi - lo > 1:
             mid = (lo + hi) // 2
             allowed = np.zeros(len(ids), bool)
             allowed[order[:mid]] = True
-            plan = self.plan(ids, s, tol, allowed)
+            plan = self.plan(ids, s, tol, allowed if within is None else allowed & within)
             if (plan["kind"] != NONE).any() and self.count_after(plan) <= cap:
                 lo, best = mid, plan
             else:
@@ -484,11 +502,13 @@ class Mesh:
         self.NE[nb[plain], ne[plain]] = out_edge[t[plain], k[plain], 0]
 
         self.check_cancel()
+        if self.flips:
+            flip_unmeasured(self, child_ids, same_parent=not self.free)
         self.measure(child_ids)
         dead = np.zeros(self.n_tri, bool)
         dead[ids[splitting]] = True
         self.live = np.concatenate([self.live[~dead[self.live]], child_ids])
-        return np.unique(np.concatenate([ids[~splitting], nb[plain], child_ids]))
+        return np.unique(np.concatenate([ids[~splitting], nb[plain], child_ids])), child_ids
 
     def snapshot(self, tol, met, passes, created):
         live = self.live
@@ -504,62 +524,3 @@ class Mesh:
             "max_error": np.maximum(row_max(self.err[live]), 0.0),
             "sse": self.sse[live], "cnt": self.cnt[live], "nvalid": self.nvalid[live],
         }
-
-
-def row_max(a):
-    """a.max(axis=1) for a few columns, column by column (numpy's short-axis max is ~5x slower)."""
-    out = a[:, 0].copy()
-    for j in range(1, a.shape[1]):
-        np.maximum(out, a[:, j], out=out)
-    return out
-
-
-def row_count(flags):
-    """flags.sum(axis=1) for an (n, 3) bool array, column by column."""
-    return flags[:, 0].view(np.int8) + flags[:, 1].view(np.int8) + flags[:, 2].view(np.int8)
-
-
-def _kinds(sig, use_c):
-    """Pattern of each triangle from its split edges and centre, and its rotation."""
-    n_edges = row_count(sig)
-    kind = np.select([n_edges == 3, n_edges == 2, (n_edges == 1) & use_c, n_edges == 1, use_c],
-                     [THREE, TWO_A, EDGE_CENTRE, EDGE, CENTRE], NONE).astype(np.int8)
-    # One edge: it comes first; two edges: the unsplit one comes last.
-    rot = np.where(n_edges == 1, np.argmax(sig, axis=1),
-                   np.where(n_edges == 2, (np.argmin(sig, axis=1) + 1) % 3, 0))
-    return kind, rot
-
-
-def _children(XR, XC, kind):
-    tpl = np.array(TEMPLATES[kind])
-    return XR[:, tpl], XC[:, tpl]
-
-
-_EQUILATERAL = 12 * np.sqrt(3)  # perimeter^2 / area of an equilateral triangle, 20.78
-
-
-def sliver(grid, r, c):
-    """perimeter^2 / area in ground units, normalised to 1 for an equilateral triangle."""
-    x, y = c * grid.dx, r * grid.dy
-    perimeter = 0.0
-    for i in range(3):
-        j = (i + 1) % 3
-        perimeter = perimeter + np.sqrt((x[..., j] - x[..., i]) ** 2 + (y[..., j] - y[..., i]) ** 2)
-    area = orient(r[..., 0], c[..., 0], r[..., 1], c[..., 1], r[..., 2], c[..., 2]) * (grid.dx * grid.dy / 2)
-    with np.errstate(divide="ignore"):
-        return perimeter ** 2 / np.abs(area) / _EQUILATERAL
-
-
-def _distance_to_triangles(grid, pr, pc, R, C):
-    """Ground distance from posts to closed triangles (0 inside)."""
-    x, y = pc * grid.dx, pr * grid.dy
-    X, Y = C * grid.dx, R * grid.dy
-    inside = np.ones(len(pr), bool)
-    best = np.full(len(pr), np.inf)
-    for k in range(3):
-        j = (k + 1) % 3
-        inside &= orient(R[:, k], C[:, k], R[:, j], C[:, j], pr, pc) >= 0
-        ex, ey = X[:, j] - X[:, k], Y[:, j] - Y[:, k]
-        t = np.clip(((x - X[:, k]) * ex + (y - Y[:, k]) * ey) / (ex * ex + ey * ey), 0, 1)
-        best = np.minimum(best, np.hypot(x - X[:, k] - t * ex, y - Y[:, k] - t * ey))
-    return np.where(inside, 0.0, best)

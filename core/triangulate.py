@@ -1,10 +1,10 @@
 # SPDX-License-Identifier: GPL-2.0-or-later
 """The adaptive hierarchical triangulation of Scarlatos & Pavlidis, and its baseline.
 
-One level at a time, every triangle that is not yet within the level's tolerance
-is split, all of them in one pass, until the whole level is; the triangles made
-on the way are dropped (mesh.Mesh.refine). The levels are then put over one
-point list ordered by level, leaving out triangles that hold no valid post.
+One level at a time, the triangles that are not yet within the level's tolerance
+are split, pass after pass, until the whole level is; the triangles made on the
+way are dropped (mesh.Mesh.refine). The levels are then put over one point list
+ordered by level, leaving out triangles that hold no valid post.
 """
 import math
 
@@ -13,17 +13,21 @@ import numpy as np
 from . import hierarchy as H
 from .errors import InputError
 from .inputs import checked_grid, initial_triangulation, parse_tolerances
-from .mesh import Mesh, sliver
+from .geometry import sliver
+from .mesh import Mesh
 from .raster_stats import Grid
+from .start import automatic_cell, grid_start
 
 METHODS = ("adaptive", "defloriani")
 SIGNIFICANCE = ("tolerance", "percent")
 CENTRE_RULES = ("edge", "usual")
+STARTS = ("grid", "rectangle")
 
 
 def build_hierarchy(z, valid=None, spacing=(1.0, 1.0), tolerances=(10.0,), *, method="adaptive",
                     significance="tolerance", percent=75.0, centre="edge", max_triangles=0,
-                    initial=None, progress=None, is_cancelled=None):
+                    start="grid", cell=0, flips=True, guard=True, worst_first=True, initial=None,
+                    progress=None, is_cancelled=None):
     """Triangulate an elevation grid into levels of detail, coarsest first.
 
     z: (rows, cols) heights; valid: same shape, False at nodata (NaN is always nodata).
@@ -33,9 +37,18 @@ def build_hierarchy(z, valid=None, spacing=(1.0, 1.0), tolerances=(10.0,), *, me
     "edge" (with one split edge, the centre splits only if its error is at least the
     edge point's) or "usual". The paper's options 1-4 are (tolerance, edge), (percent,
     edge), (tolerance, usual), (percent, usual). max_triangles caps each level (0: no
-    cap). initial: None (the rectangle split in two) or (points, triangles), points an
-    (n, 2) array of (row, col) posts. progress(fraction) and is_cancelled() are
-    optional callables; a cancel raises Cancelled.
+    cap).
+
+    start: "grid" (cells of `cell` posts, each split in two; cell 0 chooses the size from
+    the DEM, start.py) or "rectangle" (the DEM split in two, the paper's start); initial,
+    (points, triangles) with points an (n, 2) array of (row, col) posts, replaces either.
+    flips: Delaunay flips inside each parent that keep the tolerance (flips.py). For the
+    adaptive method: guard, thin triangles that split are also bisected at their longest
+    edge (guard.py); worst_first, a pass splits only the triangles whose error is the
+    largest around them (schedule.py). The paper's own configuration is start="rectangle",
+    flips=False, guard=False, worst_first=False.
+
+    progress(fraction) and is_cancelled() are optional callables; a cancel raises Cancelled.
     """
     z, valid, spacing = checked_grid(z, valid, spacing)
     tolerances = parse_tolerances(tolerances)
@@ -45,6 +58,8 @@ def build_hierarchy(z, valid=None, spacing=(1.0, 1.0), tolerances=(10.0,), *, me
         raise InputError(f"significance: expected one of {SIGNIFICANCE}, got {significance!r}")
     if centre not in CENTRE_RULES:
         raise InputError(f"centre: expected one of {CENTRE_RULES}, got {centre!r}")
+    if start not in STARTS:
+        raise InputError(f"start: expected one of {STARTS}, got {start!r}")
     try:
         percent = float(percent)
     except (TypeError, ValueError):
@@ -54,13 +69,26 @@ def build_hierarchy(z, valid=None, spacing=(1.0, 1.0), tolerances=(10.0,), *, me
     if isinstance(max_triangles, bool) or int(max_triangles) != max_triangles or max_triangles < 0:
         raise InputError(f"max_triangles: expected a whole number >= 0 (0: no cap), got {max_triangles}")
     max_triangles = int(max_triangles)
-    options = {"max_triangles": max_triangles, "initial": "rectangle" if initial is None else "given"}
-    if method == "adaptive":
-        options.update(significance=significance, percent=percent, centre=centre)
+    if isinstance(cell, bool) or not isinstance(cell, (int, np.integer)) or cell < 0 or cell == 1:
+        raise InputError(f"cell: expected 0 (chosen from the DEM) or a whole number of posts >= 2, got {cell!r}")
+    for name, value in (("flips", flips), ("guard", guard), ("worst_first", worst_first)):
+        if not isinstance(value, (bool, np.bool_)):
+            raise InputError(f"{name}: expected True or False, got {value!r}")
 
     grid = Grid(z, valid, spacing)
-    points, triangles = initial_triangulation(grid, initial)
-    mesh = Mesh(grid, method, significance, percent / 100.0, centre, is_cancelled)
+    if initial is not None:
+        points, triangles = initial_triangulation(grid, initial)
+        start, cell = "given", 0
+    else:
+        # cell 0: the rectangle (asked for, or the DEM is flat at every cell size)
+        cell = 0 if start == "rectangle" else int(cell) or automatic_cell(grid, tolerances[0])
+        points, triangles = grid_start(grid, cell) if cell else initial_triangulation(grid, None)
+    options = {"max_triangles": max_triangles, "start": start, "cell": cell, "flips": bool(flips)}
+    if method == "adaptive":
+        options.update(significance=significance, percent=percent, centre=centre, guard=bool(guard),
+                       worst_first=bool(worst_first))
+    mesh = Mesh(grid, method, significance, percent / 100.0, centre, is_cancelled, flips=bool(flips),
+                guard=bool(guard), worst_first=bool(worst_first))
     mesh.start(points, triangles)
     raw = []
     for i, tol in enumerate(tolerances):

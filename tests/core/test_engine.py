@@ -1,12 +1,15 @@
 # SPDX-License-Identifier: GPL-2.0-or-later
 """The engine on real terrain: every guarantee of the core, checked independently."""
 import functools
+import hashlib
 
 import numpy as np
 import pytest
 
 from core import Cancelled, InputError, build_hierarchy, read_dem
-from core.hierarchy import CENTRE, EDGE, INITIAL
+from core.hierarchy import CENTRE, EDGE, FLIPPED, INITIAL
+from core.raster_stats import Grid
+from core.start import grid_start
 
 import data
 from invariants import check_hierarchy
@@ -26,6 +29,15 @@ OPTIONS = {  # the paper's options 1 to 4
     4: dict(significance="percent", centre="usual"),
 }
 TOLERANCES = (80, 40, 20, 10)
+# The paper's algorithm exactly, and the defaults with one part left out at a time.
+PAPER = dict(start="rectangle", flips=False, guard=False, worst_first=False)
+CONFIGS = {
+    "default": {},
+    "paper": PAPER,
+    "grid, no flips": dict(flips=False),
+    "rectangle, flips": dict(start="rectangle"),
+    "no guard, no worst first": dict(guard=False, worst_first=False),
+}
 
 
 @functools.lru_cache(maxsize=None)
@@ -40,20 +52,68 @@ def window(name, row, col, rows, cols=None):
 
 
 @functools.lru_cache(maxsize=None)
-def built(name, row, col, size, method="adaptive", option=1, tolerances=TOLERANCES):
+def built(name, row, col, size, method="adaptive", option=1, tolerances=TOLERANCES, config="default"):
     z, valid, spacing = window(name, row, col, size)
     kw = OPTIONS[option] if method == "adaptive" else {}
-    return build_hierarchy(z, valid, spacing, tolerances, method=method, **kw), z, valid
+    return build_hierarchy(z, valid, spacing, tolerances, method=method, **kw, **CONFIGS[config]), z, valid
 
 
 @pytest.mark.parametrize("terrain", WINDOWS)
 @pytest.mark.parametrize("method, option", [("adaptive", 1), ("adaptive", 2), ("adaptive", 3),
                                             ("adaptive", 4), ("defloriani", 1)])
-def test_paper_windows_keep_every_guarantee(terrain, method, option):
-    h, z, valid = built(*WINDOWS[terrain], 75, method, option)
+@pytest.mark.parametrize("config", ["default", "paper"])
+def test_paper_windows_keep_every_guarantee(terrain, method, option, config):
+    h, z, valid = built(*WINDOWS[terrain], 75, method, option, config=config)
     check_hierarchy(h, z, valid, overlap_with_shapely=True)
     assert [level.tolerance for level in h.levels] == list(TOLERANCES)
     assert all(level.met for level in h.levels)
+
+
+@pytest.mark.parametrize("config", CONFIGS)
+@pytest.mark.parametrize("method", ["adaptive", "defloriani"])
+def test_every_configuration_keeps_every_guarantee(config, method):
+    for terrain in ("rugged", "plateaus"):
+        h, z, valid = built(*WINDOWS[terrain], 75, method, config=config)
+        check_hierarchy(h, z, valid, overlap_with_shapely=True)
+        codes = set(np.unique(np.concatenate([level.split for level in h.levels])).tolist())
+        assert (FLIPPED in codes) == CONFIGS[config].get("flips", True), codes
+
+
+# What the paper's configuration gave before the start, flips, guard and worst-first order
+# existed (levels 160/80/40/20/10 m): it must stay exactly that, so that the paper's tables
+# can be reproduced. (triangles per level, sha256 of every level's arrays and the points)
+PAPER_OUTPUT = {
+    "plateaus option 1": ([6, 63, 200, 516, 1169], "9f233789872919b4"),
+    "plateaus option 2": ([8, 77, 194, 500, 1145], "5ae854596ee2491d"),
+    "plateaus option 3": ([8, 77, 234, 566, 1187], "a24a5b01a3217596"),
+    "plateaus option 4": ([12, 93, 212, 532, 1169], "6e4562981da4b2ea"),
+    "flat option 1": ([2, 2, 2, 6, 45], "c29450712da03dd5"),
+    "flat option 2": ([2, 2, 2, 6, 41], "c92b4a1e52a9270e"),
+    "flat option 3": ([2, 2, 2, 6, 55], "cbac4f1796eaf33c"),
+    "flat option 4": ([2, 2, 2, 6, 53], "36db703da3213ef7"),
+    "foothills option 1": ([6, 16, 89, 304, 757], "4312e834f809a787"),
+    "foothills option 2": ([6, 16, 95, 326, 791], "86006fb06fb9dd97"),
+    "foothills option 3": ([6, 26, 125, 368, 843], "273ea16ecd544713"),
+    "foothills option 4": ([14, 32, 141, 316, 817], "1b4f1745bb1cb664"),
+    "rugged option 1": ([55, 245, 711, 1910, 3634], "bfe983437a389e88"),
+    "rugged option 2": ([71, 307, 861, 1986, 3816], "0715bff1f00fe635"),
+    "rugged option 3": ([71, 313, 861, 2068, 3892], "66bd668daba11960"),
+    "rugged option 4": ([97, 367, 979, 2156, 3888], "8959445d8ec6fc0f"),
+}
+
+
+@pytest.mark.parametrize("case", PAPER_OUTPUT)
+def test_the_paper_configuration_is_exactly_the_paper_algorithm_as_before(case):
+    terrain, _, option = case.split()
+    z, valid, spacing = window(*WINDOWS[terrain], 75)
+    h = build_hierarchy(z, valid, spacing, (160, 80, 40, 20, 10), **OPTIONS[int(option)], **PAPER)
+    digest = hashlib.sha256()
+    for level in h.levels:
+        for a in (level.triangles, level.parent, level.neighbours, level.max_error, level.split):
+            digest.update(np.ascontiguousarray(a).tobytes())
+    digest.update(h.point_row.tobytes())
+    digest.update(h.point_col.tobytes())
+    assert ([level.n_triangles for level in h.levels], digest.hexdigest()[:16]) == PAPER_OUTPUT[case]
 
 
 @pytest.mark.parametrize("name, row, col, size", [
@@ -66,12 +126,17 @@ def test_real_voids_sea_and_skewed_borders(name, row, col, size):
     z, valid, spacing = window(name, row, col, size)
     assert (~valid).any(), "the window was chosen to hold nodata"
     for method in ("adaptive", "defloriani"):
-        h = build_hierarchy(z, valid, spacing, TOLERANCES, method=method)
-        check_hierarchy(h, z, valid)
-        # A vertex on nodata only where the start put one: the domain's corners.
-        corners = {(0, 0), (0, z.shape[1] - 1), (z.shape[0] - 1, 0), (z.shape[0] - 1, z.shape[1] - 1)}
-        filled = set(zip(h.point_row[h.point_filled].tolist(), h.point_col[h.point_filled].tolist()))
-        assert filled <= corners
+        for config in ("default", "paper"):
+            h = build_hierarchy(z, valid, spacing, TOLERANCES, method=method, **CONFIGS[config])
+            check_hierarchy(h, z, valid)
+            # A vertex on nodata only where the start put one: the domain's corners, or the grid's.
+            if h.options["cell"]:
+                points, _ = grid_start(Grid(z, valid, spacing), h.options["cell"])
+                start = set(map(tuple, points.tolist()))
+            else:
+                start = {(0, 0), (0, z.shape[1] - 1), (z.shape[0] - 1, 0), (z.shape[0] - 1, z.shape[1] - 1)}
+            filled = set(zip(h.point_row[h.point_filled].tolist(), h.point_col[h.point_filled].tolist()))
+            assert filled <= start
 
 
 def test_nodata_corner_is_filled_from_valid_neighbours():
@@ -100,8 +165,8 @@ def test_triangles_holding_no_valid_post_are_left_out():
 
 def test_option_1_is_five_times_less_slivery_than_de_floriani():
     for terrain, where in WINDOWS.items():
-        adaptive = built(*where, 75, "adaptive", 1)[0].levels[-1]
-        baseline = built(*where, 75, "defloriani", 1)[0].levels[-1]
+        adaptive = built(*where, 75, "adaptive", 1, config="paper")[0].levels[-1]
+        baseline = built(*where, 75, "defloriani", 1, config="paper")[0].levels[-1]
         if baseline.n_triangles > 10:  # the flat window is two triangles until 10 m
             assert adaptive.mean_sliver <= baseline.mean_sliver / 5, terrain
 
@@ -149,15 +214,20 @@ def test_progress_rises_to_one_and_cancel_stops_the_work():
 
 
 def test_split_patterns_and_parents():
-    h, z, valid = built(*WINDOWS["rugged"], 75)
+    h, z, valid = built(*WINDOWS["rugged"], 75, config="paper")
     assert (h.levels[0].parent == -1).all()
     used = set()
     for level in h.levels:
         used |= set(np.unique(level.split).tolist())
-    assert {CENTRE, EDGE} <= used and INITIAL not in used
-    baseline = built(*WINDOWS["rugged"], 75, "defloriani")[0]
-    for level in baseline.levels:  # De Floriani splits at one point: inside, or on an edge
-        assert {CENTRE, EDGE} <= set(np.unique(level.split).tolist())
+    assert {CENTRE, EDGE} <= used and INITIAL not in used and FLIPPED not in used
+    for terrain in WINDOWS:
+        # De Floriani inserts one point per triangle and pass: inside it (three children) or on
+        # an edge (two on each side), never the adaptive patterns with two or more points.
+        baseline = built(*WINDOWS[terrain], 75, "defloriani", config="paper")[0]
+        for level in baseline.levels:
+            assert set(np.unique(level.split).tolist()) <= {INITIAL, CENTRE, EDGE}, terrain
+    assert {CENTRE, EDGE} <= set(np.unique(built(*WINDOWS["rugged"], 75, "defloriani",
+                                                 config="paper")[0].levels[-1].split).tolist())
 
 
 def test_small_and_flat_grids():
@@ -207,6 +277,14 @@ def test_given_initial_triangulation():
     (np.zeros((4, 4)), None, (1, 1), (1,), {"percent": 101}, "percent"),
     (np.zeros((4, 4)), None, (1, 1), (1,), {"max_triangles": -1}, "max_triangles"),
     (np.zeros((4, 4)), None, (1, 1), (1,), {"significance": "loud"}, "significance"),
+    (np.zeros((4, 4)), None, (1, 1), (1,), {"start": "hexagons"}, "start: expected one of"),
+    (np.zeros((4, 4)), None, (1, 1), (1,), {"cell": 1}, "cell: expected 0"),
+    (np.zeros((4, 4)), None, (1, 1), (1,), {"cell": -3}, "cell: expected 0"),
+    (np.zeros((4, 4)), None, (1, 1), (1,), {"cell": 2.5}, "cell: expected 0"),
+    (np.zeros((4, 4)), None, (1, 1), (1,), {"cell": True}, "cell: expected 0"),
+    (np.zeros((4, 4)), None, (1, 1), (1,), {"flips": "yes"}, "flips: expected True or False"),
+    (np.zeros((4, 4)), None, (1, 1), (1,), {"guard": 1}, "guard: expected True or False"),
+    (np.zeros((4, 4)), None, (1, 1), (1,), {"worst_first": None}, "worst_first: expected True or False"),
 ])
 def test_bad_input_is_named(z, valid, spacing, tolerances, kw, message):
     with pytest.raises(InputError, match=message):

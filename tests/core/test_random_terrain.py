@@ -72,6 +72,11 @@ def cases(draw):
         "percent": st.sampled_from([75.0, 50.0, 100.0, 10.0]),
         "centre": st.sampled_from(["edge", "usual"]),
         "max_triangles": st.sampled_from([0, 0, 0, 8, 50]),
+        "start": st.sampled_from(["grid", "rectangle"]),
+        "cell": st.sampled_from([0, 0, 2, 3, 5, 8, 13]),
+        "flips": st.booleans(),
+        "guard": st.booleans(),
+        "worst_first": st.booleans(),
     }))
     return z, valid, (dx, dy), tolerances, options
 

@@ -12,6 +12,7 @@ from qgis.core import (
     QgsProcessingException,
     QgsProcessingOutputNumber,
     QgsProcessingParameterBand,
+    QgsProcessingParameterBoolean,
     QgsProcessingParameterEnum,
     QgsProcessingParameterFileDestination,
     QgsProcessingParameterNumber,
@@ -42,6 +43,11 @@ class HierarchicalTin(QgsProcessingAlgorithm):
     PERCENT = "PERCENT"
     CENTER = "CENTER"
     MAX_TRIANGLES = "MAX_TRIANGLES"
+    START = "START"
+    CELL = "CELL"
+    FLIPS = "FLIPS"
+    GUARD = "GUARD"
+    WORST_FIRST = "WORST_FIRST"
     OUTPUT = "OUTPUT"
     LEVELS = "LEVELS"
 
@@ -49,6 +55,7 @@ class HierarchicalTin(QgsProcessingAlgorithm):
     METHODS = ("adaptive", "defloriani")
     SIGNIFICANCES = ("tolerance", "percent")
     CENTRES = ("edge", "usual")
+    STARTS = ("grid", "rectangle")
 
     def tr(self, text):
         return QCoreApplication.translate("HierarchicalTin", text)
@@ -96,6 +103,21 @@ class HierarchicalTin(QgsProcessingAlgorithm):
             "the centre is significant by the rule above.</li>"
             "<li><b>Maximum triangles per level</b>: stops refining a level at this many triangles even if its "
             "tolerance is not met yet (0: no cap). The log says which levels were capped.</li>"
+            "<li><b>Start</b>: the triangulation level 1 is refined from: a grid of cells, each split in two "
+            "(the default), or the DEM's rectangle split in two (the paper's start). <b>Grid cell size</b>: "
+            "the cells' side in posts of the DEM's wider spacing (0: the smallest size of which at most a "
+            "tenth of the cells would already be within the coarsest tolerance; a DEM that flat at every "
+            "size starts from the rectangle, since level 1 keeps every vertex of the start).</li>"
+            "<li><b>Flip edges inside each parent</b>: after every split pass, two triangles of the same "
+            "parent trade their shared edge for the other diagonal when that one is the Delaunay edge, and "
+            "keep the trade only if it does not break the tolerance. The levels stay nested exactly.</li>"
+            "<li><b>Cut thin triangles at their longest edge</b>: a thin triangle that splits is also cut "
+            "at the middle of its longest edge, so that thinness is not handed down from level to "
+            "level.</li>"
+            "<li><b>Split the worst triangles first</b>: in each pass only the triangles whose error is the "
+            "largest among their neighbours split; the others wait for the next pass, when the splits "
+            "around them may have fixed them. Fewer triangles for more passes. Turn this, the two options "
+            "above and the grid off (start from the rectangle) to run the paper's algorithm exactly.</li>"
             "<li><b>Output</b>: the GeoPackage (.gpkg) to write; an existing file is replaced only when the "
             "run succeeds.</li>"
             "</ul>"
@@ -150,6 +172,20 @@ class HierarchicalTin(QgsProcessingAlgorithm):
             QgsProcessingParameterNumber(
                 self.MAX_TRIANGLES, self.tr("Maximum triangles per level (0: no cap)"), type=INTEGER,
                 defaultValue=0, minValue=0),
+            QgsProcessingParameterEnum(
+                self.START, self.tr("Start"),
+                options=[self.tr("Grid of cells"), self.tr("Rectangle split in two (the paper)")],
+                defaultValue=0),
+            QgsProcessingParameterNumber(
+                self.CELL, self.tr("Grid cell size in posts (0: chosen from the DEM)"), type=INTEGER,
+                defaultValue=0, minValue=0),
+            QgsProcessingParameterBoolean(
+                self.FLIPS, self.tr("Flip edges inside each parent for better shapes"), defaultValue=True),
+            QgsProcessingParameterBoolean(
+                self.GUARD, self.tr("Also cut thin triangles at their longest edge"), defaultValue=True),
+            QgsProcessingParameterBoolean(
+                self.WORST_FIRST, self.tr("Split the worst triangles first (fewer triangles)"),
+                defaultValue=True),
         ]
         for parameter in advanced:
             parameter.setFlags(parameter.flags() | ADVANCED)
@@ -228,6 +264,11 @@ class HierarchicalTin(QgsProcessingAlgorithm):
         except InputError as error:
             raise QgsProcessingException(str(error)) from None
 
+        cell = self.parameterAsInt(parameters, self.CELL, context)
+        if cell == 1 or cell < 0:
+            raise QgsProcessingException(self.tr(
+                "CELL must be 0 (chosen from the DEM) or a cell size of at least 2 posts (got {}).").format(cell))
+
         method = self.METHODS[self.parameterAsEnum(parameters, self.METHOD, context)]
         significance = self.SIGNIFICANCES[self.parameterAsEnum(parameters, self.SIGNIFICANCE, context)]
         centre = self.CENTRES[self.parameterAsEnum(parameters, self.CENTER, context)]
@@ -241,6 +282,10 @@ class HierarchicalTin(QgsProcessingAlgorithm):
             hierarchy = build_hierarchy(
                 dem.z, dem.valid, dem.spacing, tolerances, method=method, significance=significance,
                 percent=percent, centre=centre, max_triangles=max_triangles,
+                start=self.STARTS[self.parameterAsEnum(parameters, self.START, context)], cell=cell,
+                flips=self.parameterAsBool(parameters, self.FLIPS, context),
+                guard=self.parameterAsBool(parameters, self.GUARD, context),
+                worst_first=self.parameterAsBool(parameters, self.WORST_FIRST, context),
                 progress=self.progress_between(feedback, READ_END, BUILD_END),
                 is_cancelled=feedback.isCanceled)
             self.report_levels(hierarchy, max_triangles, feedback)

@@ -54,7 +54,7 @@ def compare(name, z, valid, spacing, tolerances, repeat):
     seconds, h = median_time(lambda: build_hierarchy(z, valid, spacing, tolerances, **OPTIONS[1]), repeat)
     for level in h.levels:
         q = mesh_quality(z, valid, spacing, h.point_row, h.point_col, h.point_z, level.triangles)
-        rows.append(dict(dem=name, tolerance=level.tolerance, method="aht option 1 (all levels)",
+        rows.append(dict(dem=name, tolerance=level.tolerance, method="aht, defaults (all levels)",
                          seconds=seconds, **q))
     for tol in tolerances:
         seconds, (r, c, t) = median_time(lambda: delatin_mesh(fill, tol), repeat)

@@ -11,7 +11,7 @@ import numpy as np
 
 from core import read_dem
 from core.inputs import filled_heights
-from core.mesh import sliver
+from core.geometry import sliver
 from core.raster_stats import Grid, orient, rasterise
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -5,6 +5,7 @@ Levels: 160, 80, 40, 20, 10 m (five levels ending at 10 m, each half the one abo
 the paper does not give its series). De Floriani et al. 1984 runs to 10 m in one go:
 its hierarchy is the tree of every split, so its levels are its passes (+1 for the
 start), its total the tree's nodes, its children per parent the tree's average.
+The paper's own configuration (PAPER_CONFIG) unless another is given.
 """
 import numpy as np
 
@@ -14,6 +15,7 @@ from .common import OPTIONS, WINDOWS, window
 
 SERIES = (160, 80, 40, 20, 10)
 METHODS = ("DeFloriani-1", "Option 1", "Option 2", "Option 3", "Option 4")
+PAPER_CONFIG = dict(start="rectangle", flips=False, guard=False, worst_first=False)
 
 # The paper's Tables 1-4, AOI 1 to 8 (AOI 1-2 plateaus, 3-4 flat, 5-6 foothills, 7-8 rugged).
 PAPER = {
@@ -44,16 +46,16 @@ PAPER = {
 }
 
 
-def measures(z, valid, spacing):
+def measures(z, valid, spacing, config=PAPER_CONFIG, options=(1, 2, 3, 4)):
     """{method: {sliver, levels, children, total, finest, error}} on one DEM."""
     out = {}
-    for option, kw in OPTIONS.items():
-        h = build_hierarchy(z, valid, spacing, SERIES, **kw)
+    for option in options:
+        h = build_hierarchy(z, valid, spacing, SERIES, **OPTIONS[option], **config)
         finest = h.levels[-1]
         out[f"Option {option}"] = dict(sliver=finest.mean_sliver, median_sliver=float(np.median(finest.sliver)),
                                        levels=len(h.levels), children=h.mean_children,
                                        total=h.total_triangles, finest=finest.n_triangles, error=finest.error)
-    h = build_hierarchy(z, valid, spacing, SERIES[-1:], method="defloriani")
+    h = build_hierarchy(z, valid, spacing, SERIES[-1:], method="defloriani", **config)
     finest = h.levels[-1]
     nodes = h.initial_triangles + finest.created
     internal = nodes - finest.n_triangles
@@ -71,4 +73,7 @@ def windows():
 
 
 def whole_tiles(names):
-    return {name: measures(*window(name)) for name in names}
+    """{tile: {configuration: measures}}: every method in the paper's configuration, option 1
+    and De Floriani in the default one."""
+    return {name: {"paper": measures(*window(name)), "default": measures(*window(name), config={}, options=(1,))}
+            for name in names}

@@ -11,14 +11,16 @@ import numpy as np  # noqa: E402
 from matplotlib.colors import LightSource  # noqa: E402
 
 from core import build_hierarchy, read_dem  # noqa: E402
-from core.mesh import sliver  # noqa: E402
+from core.geometry import sliver  # noqa: E402
 
 from .anchors import delatin_mesh, martini_mesh  # noqa: E402
 from .common import OPTIONS, filled  # noqa: E402
+from .paper_tables import PAPER_CONFIG  # noqa: E402
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SAMPLE = os.path.join(REPO, "resources", "mount_washington_srtm3.tif")
-COLOURS = {"aht option 1": "#b2182b", "De Floriani 1984": "#2166ac", "pydelatin": "#4d9221", "pymartini": "#8073ac"}
+COLOURS = {"aht, defaults": "#b2182b", "aht, paper": "#f4a582", "De Floriani 1984": "#2166ac",
+           "pydelatin": "#4d9221", "pymartini": "#8073ac"}
 
 
 def make(out, doc, z, valid, spacing, name):
@@ -26,6 +28,7 @@ def make(out, doc, z, valid, spacing, name):
                sliver_distributions(out, z, valid, spacing, name),
                time_against_size(out, doc.growth_result),
                levels_over_hillshade(out)]
+    figures += [side_by_side(out, z, valid, spacing, name, config) for config in ("defaults", "paper")]
     return figures
 
 
@@ -38,15 +41,15 @@ def _save(fig, out, file):
 def triangles_against_tolerance(out, doc, z, valid, spacing, name):
     rows = [r for r in doc.anchor_rows if r["dem"] == name]
     series = sorted({float(r["tolerance"]) for r in rows}, reverse=True)
-    baseline = build_hierarchy(z, valid, spacing, series, method="defloriani")
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
-    lines = {"aht option 1": [r for r in rows if r["method"].startswith("aht")],
+    lines = {"aht, defaults": [r for r in rows if r["method"].startswith("aht")],
              "pydelatin": [r for r in rows if r["method"] == "pydelatin"],
              "pymartini": [r for r in rows if r["method"] == "pymartini"]}
     for label, data in lines.items():
         ax.plot([r["tolerance"] for r in data], [r["triangles"] for r in data], "o-", label=label, color=COLOURS[label])
-    ax.plot(series, [level.n_triangles for level in baseline.levels], "o-", label="De Floriani 1984",
-            color=COLOURS["De Floriani 1984"])
+    for label, kw in (("aht, paper", dict(OPTIONS[1], **PAPER_CONFIG)), ("De Floriani 1984", dict(PAPER_CONFIG, method="defloriani"))):
+        h = build_hierarchy(z, valid, spacing, series, **kw)
+        ax.plot(series, [level.n_triangles for level in h.levels], "o-", label=label, color=COLOURS[label])
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.invert_xaxis()
@@ -63,9 +66,9 @@ def sliver_distributions(out, z, valid, spacing, name, tolerance=10.0):
     grid = types.SimpleNamespace(dx=spacing[0], dy=spacing[1])
     fill = filled(z, valid)
     meshes = {}
-    for label, method in (("aht option 1", "adaptive"), ("De Floriani 1984", "defloriani")):
-        h = build_hierarchy(z, valid, spacing, (80, 40, 20, tolerance), method=method,
-                            **(OPTIONS[1] if method == "adaptive" else {}))
+    for label, kw in (("aht, defaults", {}), ("aht, paper", dict(OPTIONS[1], **PAPER_CONFIG)),
+                      ("De Floriani 1984", dict(PAPER_CONFIG, method="defloriani"))):
+        h = build_hierarchy(z, valid, spacing, (80, 40, 20, tolerance), **kw)
         t = h.levels[-1].triangles
         meshes[label] = (h.point_row[t], h.point_col[t])
     r, c, t = delatin_mesh(fill, tolerance)
@@ -90,13 +93,13 @@ def sliver_distributions(out, z, valid, spacing, name, tolerance=10.0):
 def time_against_size(out, g):
     posts = [r["posts"] for r in g["rows"]]
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
-    ax.plot(posts, [r["engine_s"] for r in g["rows"]], "o-", color=COLOURS["aht option 1"],
+    ax.plot(posts, [r["engine_s"] for r in g["rows"]], "o-", color=COLOURS["aht, defaults"],
             label=f"aht, 5 levels (exponent {g['exponent']:.2f})")
     ax.plot(posts, [r["delatin_s"] for r in g["rows"]], "o-", color=COLOURS["pydelatin"],
             label=f"pydelatin, one 5 m mesh (exponent {g['delatin_exponent']:.2f})")
     large = g.get("with_large")
     if large:
-        ax.plot([large["posts"]], [large["engine_s"]], "s", color=COLOURS["aht option 1"],
+        ax.plot([large["posts"]], [large["engine_s"]], "s", color=COLOURS["aht, defaults"],
                 label=f"aht on the Borneo strip (exponent with it {large['exponent']:.2f})")
         ax.plot([large["posts"]], [large["delatin_s"]], "s", color=COLOURS["pydelatin"], label="pydelatin on it")
     ax.set_xscale("log")
@@ -124,3 +127,44 @@ def levels_over_hillshade(out, tolerances=(80, 40, 20, 10)):
         ax.set_axis_off()
     fig.suptitle(f"Levels of the hierarchy over a hillshade of {d.name} (Mount Washington, SRTM3)")
     return _save(fig, out, "levels_hillshade.png"), "The levels of one hierarchy, drawn over the DEM's hillshade."
+
+
+def side_by_side(out, z, valid, spacing, name, config, tolerance=10.0, view=(300, 300, 160)):
+    """aht's level at `tolerance` (levels 80 m down to it) beside pydelatin's mesh, over a hillshade
+    of a 160 x 160-post view of the tile; the figures in the titles are the whole tile's."""
+    from matplotlib.collections import LineCollection
+
+    grid = types.SimpleNamespace(dx=spacing[0], dy=spacing[1])
+    kw = {} if config == "defaults" else dict(OPTIONS[1], **PAPER_CONFIG)
+    h = build_hierarchy(z, valid, spacing, (80, 40, 20, tolerance), **kw)
+    r, c, t = delatin_mesh(filled(z, valid), tolerance)
+    meshes = ((f"aht, {config}", h.point_row[h.levels[-1].triangles], h.point_col[h.levels[-1].triangles], "#b2182b"),
+              ("pydelatin", r[t], c[t], "#4d9221"))
+    r0, c0, n = view
+    n = min(n, z.shape[0] - r0, z.shape[1] - c0) if z.shape[0] > r0 and z.shape[1] > c0 else n
+    if z.shape[0] <= r0 or z.shape[1] <= c0:
+        r0 = c0 = 0
+        n = min(z.shape)
+    shade = LightSource(azdeg=315, altdeg=45).hillshade(filled(z, valid)[r0:r0 + n, c0:c0 + n], vert_exag=2,
+                                                        dx=spacing[0], dy=spacing[1])
+    fig, axes = plt.subplots(1, 2, figsize=(11, 5.8))
+    titles = []
+    for ax, (label, R, C, colour) in zip(axes, meshes):
+        s = sliver(grid, R.astype(np.float64), C.astype(np.float64))
+        titles.append(f"{label}: {len(s):,} triangles, mean sliveriness {s.mean():.2f}")
+        near = (R.max(1) >= r0) & (R.min(1) < r0 + n) & (C.max(1) >= c0) & (C.min(1) < c0 + n)
+        segments = np.concatenate([np.stack([np.stack([C[near, k], R[near, k]], 1),
+                                             np.stack([C[near, (k + 1) % 3], R[near, (k + 1) % 3]], 1)], 1)
+                                   for k in range(3)])
+        ax.imshow(shade, cmap="gray", extent=(c0 - 0.5, c0 + n - 0.5, r0 + n - 0.5, r0 - 0.5))
+        ax.add_collection(LineCollection(segments, colors=colour, linewidths=0.4))
+        ax.set_xlim(c0 - 0.5, c0 + n - 0.5)
+        ax.set_ylim(r0 + n - 0.5, r0 - 0.5)
+        ax.set_aspect(spacing[1] / spacing[0])
+        ax.set_axis_off()
+        ax.set_title(titles[-1], fontsize=10)
+    fig.suptitle(f"{name} at {tolerance:g} m (whole-tile figures; a {n} x {n}-post view)", fontsize=11)
+    caption = (f"{name} at {tolerance:g} m: aht in the {config} configuration (the {tolerance:g} m level of "
+               f"80/40/20/{tolerance:g} m; {titles[0].split(': ', 1)[1]}) beside pydelatin "
+               f"({titles[1].split(': ', 1)[1]}).")
+    return _save(fig, out, f"side_by_side_{config}.png"), caption

@@ -20,7 +20,7 @@ from osgeo import gdal
 
 from core import build_hierarchy, read_dem, write_geopackage
 
-from . import anchors, paper_tables, speed
+from . import anchors, lean, paper_tables, speed
 from .common import DEM, WINDOWS, growth_exponent, median_time, window
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -49,6 +49,9 @@ def main(argv=None):
     tiles = ["pysheds_dem.tif"] if smoke else [WINDOWS[t][0] for t in WINDOWS]
     say(f"paper measures on whole tiles {tiles}")
     doc.whole_tiles(paper_tables.whole_tiles(tiles))
+    lean_tiles = ["pysheds_dem.tif"] if smoke else list(lean.TILES)
+    say(f"lean levels against pydelatin on {lean_tiles}")
+    doc.lean(lean.tiles(lean_tiles, lean.SERIES))
 
     scale_size = 150 if smoke else None
     scale_name = f"{os.path.basename(SCALE_DEM)}" + (f" (top-left {scale_size}^2 crop)" if smoke else "")
@@ -190,19 +193,49 @@ class Document:
 
     def whole_tiles(self, measured):
         self.add("## The same measures on whole tiles", "",
-                 "Whole tiles from the two-triangle start: the first levels are cut out of triangles hundreds of "
-                 "posts long, and the one-edge split joins its split point to the opposite corner, so a corner "
-                 "facing an edge split again and again gathers a fan of thin triangles. Most triangles stay "
-                 "well shaped (the median), but that tail dominates the mean.", "",
-                 "| DEM | method | sliveriness | median sliveriness | levels | children | total | finest | error at 10 m |",
-                 "|---|---|---|---|---|---|---|---|---|")
-        for name, methods in measured.items():
-            for method in paper_tables.METHODS:
-                m = methods[method]
-                self.add(f"| {name} | {method} | {fmt(m['sliver'])} | {fmt(m.get('median_sliver', float('nan')))} | "
-                         f"{m['levels']} | {fmt(m['children'])} | {fmt(int(m['total']))} | {fmt(int(m['finest']))} | "
-                         f"{fmt(m['error'])} |")
+                 "Levels 160, 80, 40, 20, 10 m, in both configurations. *Paper*: the rectangle split in two, no "
+                 "flips, no guard, every failing triangle split in each pass: the first levels are cut out of "
+                 "triangles hundreds of posts long, and the one-edge split joins its split point to the opposite "
+                 "corner, so a corner facing an edge split again and again gathers a fan of thin triangles; most "
+                 "triangles stay well shaped (the median), but that tail dominates the mean. *Default*: the grid "
+                 "start, flips inside parents, the thin-triangle guard and worst-first passes (De Floriani takes "
+                 "the same start and flips).", "",
+                 "| DEM | configuration | method | sliveriness | median sliveriness | levels | children | total | "
+                 "finest | error at 10 m |", "|---|---|---|---|---|---|---|---|---|---|")
+        for name, configurations in measured.items():
+            for config, methods in configurations.items():
+                for method in paper_tables.METHODS:
+                    m = methods.get(method)
+                    if m is None:
+                        continue
+                    self.add(f"| {name} | {config} | {method} | {fmt(m['sliver'])} | "
+                             f"{fmt(m.get('median_sliver', float('nan')))} | {m['levels']} | {fmt(m['children'])} | "
+                             f"{fmt(int(m['total']))} | {fmt(int(m['finest']))} | {fmt(m['error'])} |")
         self.add("")
+
+    def lean(self, rows):
+        self.add("## Lean levels: every level against pydelatin", "",
+                 f"The default configuration on whole tiles, levels {', '.join(map(str, lean.SERIES))} m; each "
+                 "level beside pydelatin's single mesh at the same tolerance (voids filled by GDAL for pydelatin). "
+                 f"Targets: at most {lean.MAX_RATIO}x pydelatin's triangles at every level; mean sliveriness at "
+                 f"most {lean.MAX_FINEST_SLIVER} at the finest level and {lean.MAX_LEVEL_SLIVER} at every level; "
+                 "the independent checker (tests/invariants.py) clean at every level; a second run identical bit "
+                 "for bit.", "",
+                 "| DEM | tolerance | triangles | pydelatin | ratio | target | sliveriness | target |",
+                 "|---|---|---|---|---|---|---|---|")
+        for r in rows:
+            for i, lv in enumerate(r["levels"]):
+                limit = lean.MAX_FINEST_SLIVER if i == len(r["levels"]) - 1 else lean.MAX_LEVEL_SLIVER
+                self.add(f"| {r['dem']} | {fmt(float(lv['tolerance']), 0)} | {fmt(lv['triangles'])} | "
+                         f"{fmt(lv['delatin'])} | {lv['ratio']:.3f} | {lean.met(lv['ratio'] <= lean.MAX_RATIO)} | "
+                         f"{lv['sliver']:.2f} | {lean.met(lv['sliver'] <= limit)} (at most {limit}) |")
+        self.add("")
+        for r in rows:
+            self.add(f"- {r['dem']}: automatic cell {r['cell']} posts; checker {r['checked']} at every level "
+                     f"({lean.met(r['checked'] == 'clean')}); rerun identical bit for bit: "
+                     f"{'yes' if r['same'] else 'NO'} ({lean.met(r['same'])}); {len(r['levels'])} levels.")
+        self.add("")
+        self.lean_rows = rows
 
     # -- modern anchors --------------------------------------------------------
     def anchors(self, rows):
@@ -220,6 +253,17 @@ class Document:
                      f"{'yes' if r['covers'] else 'NO'} | {fmt(r['seconds'], 3)} |")
         self.add("")
         self.anchor_rows = rows
+        windows = []
+        for terrain in WINDOWS:
+            ours = next(r for r in rows if r["dem"] == f"{terrain} window" and r["method"].startswith("aht")
+                        and r["tolerance"] == 10)
+            theirs = next(r for r in rows if r["dem"] == f"{terrain} window" and r["method"] == "pydelatin"
+                          and r["tolerance"] == 10)
+            windows.append((terrain, ours["triangles"] / theirs["triangles"]))
+        self.add("**Target on the windows** (default configuration, 10 m, at most "
+                 f"{lean.MAX_WINDOW_RATIO}x pydelatin's triangles): "
+                 + ", ".join(f"{t} {ratio:.3f}" for t, ratio in windows) + ": "
+                 + lean.met(all(ratio <= lean.MAX_WINDOW_RATIO for _, ratio in windows)) + ".", "")
 
     # -- speed -------------------------------------------------------------------
     def speed(self, s, memory):
@@ -229,7 +273,8 @@ class Document:
                  f"({fmt(s['delatin_triangles'])} triangles) of the same tile. Medians of {s['repeat']} runs.", "",
                  "| measure | seconds | ratio to pydelatin |", "|---|---|---|",
                  f"| pydelatin, one {s['tolerances'][-1]} m mesh | {fmt(s['delatin_s'], 2)} | 1 |",
-                 f"| engine (build_hierarchy) | {fmt(s['engine_s'], 2)} | {fmt(s['engine_ratio'], 1)} (target: at most 10) |",
+                 f"| engine (build_hierarchy) | {fmt(s['engine_s'], 2)} | {fmt(s['engine_ratio'], 1)} "
+                 f"(target: at most 8.7: {lean.met(s['engine_ratio'] <= 8.7)}) |",
                  f"| whole run (read, build, write GeoPackage) | {fmt(s['whole_run_s'], 2)} | {fmt(s['whole_ratio'], 1)} |",
                  "",
                  f"A cancel is answered within {s['cancel_gap_s']:.2f} s: the widest gap between two of the "

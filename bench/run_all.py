@@ -19,7 +19,8 @@ def main():
     check = subprocess.run([python, "-c", "import pydelatin, pymartini"], capture_output=True)
     if check.returncode:
         subprocess.run([python, "-m", "pip", "install", "--quiet", *ANCHORS], check=True, stdin=subprocess.DEVNULL)
-    env = dict(os.environ, GDAL_PAM_ENABLED="NO", PYTHONPATH=REPO)
+    # tests/ holds the independent checker the benchmark runs on every whole tile.
+    env = dict(os.environ, GDAL_PAM_ENABLED="NO", PYTHONPATH=os.pathsep.join([REPO, os.path.join(REPO, "tests")]))
     # pyproj looks for its data under the venv's prefix; Debian keeps it in /usr/share/proj.
     if os.path.isdir("/usr/share/proj"):
         env.setdefault("PROJ_DATA", "/usr/share/proj")

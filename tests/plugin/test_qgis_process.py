@@ -9,7 +9,7 @@ import pytest
 from plugin_env import ALGORITHM, REPO, SAMPLE_DEM, gpkg_tables, query, real_dem
 
 PARAMETERS = ("INPUT", "BAND", "TOLERANCES", "METHOD", "SIGNIFICANCE", "PERCENT", "CENTER", "MAX_TRIANGLES",
-              "OUTPUT")
+              "START", "CELL", "FLIPS", "GUARD", "WORST_FIRST", "OUTPUT")
 
 
 def assert_written(path, levels):
@@ -79,6 +79,30 @@ def test_options_reach_the_core(run_algorithm, tmp_path):
     assert query(output, "SELECT method FROM header") == [("defloriani",)]
 
 
+def test_the_start_flips_guard_and_order_reach_the_core(run_algorithm, tmp_path):
+    default = tmp_path / "default.gpkg"
+    done, _ = run_algorithm(INPUT=SAMPLE_DEM, TOLERANCES="60,30", OUTPUT=default)
+    assert done.returncode == 0, done.stdout + done.stderr
+    options = json.loads(query(default, "SELECT options FROM header")[0][0])
+    assert (options["start"], options["flips"], options["guard"], options["worst_first"]) == ("grid", True, True, True)
+    assert options["cell"] >= 8
+    assert query(default, "SELECT count(*) FROM level_2 WHERE split = 'flipped'")[0][0] > 0
+
+    paper = tmp_path / "paper.gpkg"
+    done, _ = run_algorithm(INPUT=SAMPLE_DEM, TOLERANCES="60,30", START=1, FLIPS="false", GUARD="false",
+                            WORST_FIRST="false", OUTPUT=paper)
+    assert done.returncode == 0, done.stdout + done.stderr
+    options = json.loads(query(paper, "SELECT options FROM header")[0][0])
+    assert (options["start"], options["cell"], options["flips"], options["guard"], options["worst_first"]) == \
+        ("rectangle", 0, False, False, False)
+    assert query(paper, "SELECT count(*) FROM level_2 WHERE split = 'flipped'") == [(0,)]
+
+    given = tmp_path / "cell.gpkg"
+    done, _ = run_algorithm(INPUT=SAMPLE_DEM, TOLERANCES="60,30", CELL=20, OUTPUT=given)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert json.loads(query(given, "SELECT options FROM header")[0][0])["cell"] == 20
+
+
 def test_a_capped_level_is_reported(run_algorithm, tmp_path):
     output = tmp_path / "capped.gpkg"
     done, answer = run_algorithm(INPUT=SAMPLE_DEM, TOLERANCES="40,5", MAX_TRIANGLES=200, OUTPUT=output)
@@ -95,9 +119,10 @@ def test_a_capped_level_is_reported(run_algorithm, tmp_path):
     ({"PERCENT": "0"}, "percent"),
     ({"PERCENT": "150"}, "percent"),
     ({"BAND": "5"}, "band"),
+    ({"CELL": "1"}, "cell"),
     ({"OUTPUT": "{tmp}/no/such/folder/tin.gpkg"}, "does not exist"),
     ({"OUTPUT": "{tmp}/tin.shp"}, ".gpkg"),
-], ids=["increasing", "not-numbers", "empty", "negative-cap", "percent-0", "percent-150", "band-5",
+], ids=["increasing", "not-numbers", "empty", "negative-cap", "percent-0", "percent-150", "band-5", "cell-1",
         "missing-folder", "not-gpkg"])
 def test_bad_parameters_fail_cleanly(run_algorithm, tmp_path, parameters, problem):
     given = {"INPUT": SAMPLE_DEM, "TOLERANCES": "80,40", "OUTPUT": tmp_path / "tin.gpkg"}

@@ -12,7 +12,7 @@ SAMPLE_DEM := resources/mount_washington_srtm3.tif
 DEMO_TOLERANCES := 80,40,20,10
 
 DEB_PACKAGES := qgis python3-qgis qgis-providers python3-gdal gdal-bin python3-numpy python3-shapely \
-	python3-pyproj python3-fiona python3-pytest python3-hypothesis python3-matplotlib python3-venv
+	python3-pyproj python3-fiona python3-pytest python3-hypothesis python3-matplotlib python3-venv python3-flake8
 SUDO := $(if $(filter 0,$(shell id -u)),,sudo)
 
 # Headless QGIS: no display, a throwaway profile so runs never touch the user's settings, and no
@@ -20,7 +20,7 @@ SUDO := $(if $(filter 0,$(shell id -u)),,sudo)
 DEMO_PROFILE := $(abspath $(BUILD)/demo/profile)
 QGIS_ENV := QT_QPA_PLATFORM=offscreen QGIS_CUSTOM_CONFIG_PATH=$(DEMO_PROFILE) GDAL_PAM_ENABLED=NO
 
-.PHONY: deps test test-long demo package install bench clean
+.PHONY: deps lint test test-long demo package install bench clean
 
 deps:
 	@missing=""; \
@@ -35,7 +35,10 @@ deps:
 		$(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -q$$missing < /dev/null; \
 	fi
 
-test: deps
+lint: deps
+	$(PYTHON) -m flake8
+
+test: deps lint
 	$(PYTHON) -m pytest tests/core
 	$(PYTHON) -m pytest tests/plugin
 
@@ -44,7 +47,8 @@ test-long: deps
 	$(PYTHON) -m pytest tests/plugin
 
 # The plugin zip: one folder aht/ with the plugin code at its top, the core as aht/core,
-# the resources, metadata.txt and LICENSE (plugins.qgis.org refuses a zip without it).
+# the resources, metadata.txt, LICENSE (plugins.qgis.org refuses a zip without it) and README.md
+# (the algorithms' Help button opens it).
 # Nothing else: no tests, no caches.
 package:
 	rm -rf $(BUILD)/aht $(DIST)/*.zip
@@ -53,7 +57,7 @@ package:
 	cp -R core $(BUILD)/aht/core
 	cp -R resources $(BUILD)/aht/resources
 	cp metadata.txt $(BUILD)/aht/
-	cp LICENSE $(BUILD)/aht/
+	cp LICENSE README.md $(BUILD)/aht/
 	find $(BUILD)/aht \( -name __pycache__ -o -name '*.pyc' -o -name '*.aux.xml' \) -prune -exec rm -rf {} +
 	cd $(BUILD) && $(PYTHON) -m zipfile -c $(abspath $(PACKAGE)) aht
 	@echo "package: wrote $(PACKAGE)"

@@ -7,10 +7,14 @@ cancellation into Processing feedback, core errors into QgsProcessingException.
 from pathlib import Path
 
 from qgis.core import (
+    QgsApplication,
+    QgsProcessing,
     QgsProcessingAlgorithm,
     QgsProcessingContext,
     QgsProcessingException,
+    QgsProcessingOutputLayerDefinition,
     QgsProcessingOutputNumber,
+    QgsProcessingOutputVectorLayer,
     QgsProcessingParameterBand,
     QgsProcessingParameterBoolean,
     QgsProcessingParameterEnum,
@@ -21,17 +25,18 @@ from qgis.core import (
     QgsProcessingUtils,
     QgsProviderRegistry,
 )
-from qgis.PyQt.QtCore import QCoreApplication
+from qgis.PyQt.QtCore import QCoreApplication, QUrl
 from qgis.PyQt.QtGui import QIcon
 
 from .compat import ADVANCED, DOUBLE, INTEGER
 from .core import (Cancelled, InputError, build_hierarchy, check_output_path, parse_tolerances, read_dem,
                    write_geopackage)
+from .core.styles import level_style
 from .layer_styling import style_loaded_layer
-from .resource_paths import ICON, LEVEL_STYLE, POINTS_STYLE
+from .resource_paths import HELP, ICON, LEVEL_STYLE, POINTS_STYLE
 
-# Share of the progress bar for each stage; triangulation dominates the run time.
-READ_END, BUILD_END = 5.0, 90.0
+# Share of the progress bar for each stage, about their share of the time on a whole SRTM tile.
+READ_END, BUILD_END = 2.0, 60.0
 
 
 class HierarchicalTin(QgsProcessingAlgorithm):
@@ -50,6 +55,7 @@ class HierarchicalTin(QgsProcessingAlgorithm):
     WORST_FIRST = "WORST_FIRST"
     OUTPUT = "OUTPUT"
     LEVELS = "LEVELS"
+    FINEST = "FINEST"
 
     # Core keywords, in the order of the enum options below.
     METHODS = ("adaptive", "defloriani")
@@ -72,6 +78,24 @@ class HierarchicalTin(QgsProcessingAlgorithm):
     def icon(self):
         return QIcon(str(ICON))
 
+    def group(self):
+        return self.tr("Triangulation")
+
+    def groupId(self):  # noqa: N802 - QGIS API
+        return "triangulation"
+
+    def tags(self):
+        return self.tr("dem,tin,triangulation,triangles,terrain,elevation,height,mesh,srtm,dted,lod,level of detail,"
+                       "levels of detail,multiresolution,hierarchy,hierarchical,delaunay,surface,simplify,"
+                       "generalise,geopackage").split(",")
+
+    def shortDescription(self):  # noqa: N802 - QGIS API
+        return self.tr("Turns a DEM into TINs at several levels of detail, each within its tolerance of the DEM "
+                       "and nested in the level above.")
+
+    def helpUrl(self):  # noqa: N802 - QGIS API
+        return QUrl.fromLocalFile(str(HELP)).toString() if HELP.is_file() else ""
+
     def shortHelpString(self):  # noqa: N802 - QGIS API
         return self.tr(
             "<p>Turns a raster DEM into a hierarchy of triangulated irregular networks (TINs): one TIN per "
@@ -86,8 +110,9 @@ class HierarchicalTin(QgsProcessingAlgorithm):
             "<li><b>DEM</b> and <b>Band</b>: the elevation raster (a file GDAL reads: GeoTIFF, SRTM .hgt, DTED, "
             "USGS DEM, ASCII grid...) and the band holding heights. Nodata posts are not measured; where a "
             "triangle corner falls on one, its height is filled from valid neighbours.</li>"
-            "<li><b>Tolerances</b>: comma-separated, in the DEM's height units (metres), strictly decreasing, "
-            "one per level, at most 16; e.g. 80,40,20,10 makes four levels.</li>"
+            "<li><b>Tolerances</b>: in the DEM's height units (metres), strictly decreasing, one per level, "
+            "at most 16, separated by commas, semicolons or spaces (decimals with a point); e.g. 80,40,20,10 "
+            "makes four levels. The log says how they were read.</li>"
             "<li><b>Method</b>: <i>Adaptive</i> (Scarlatos &amp; Pavlidis) measures each triangle's largest "
             "error in four regions, inside and along each edge, and splits it at the significant ones with "
             "one of five patterns (at the centre, at one edge with or without the centre, at two or three "
@@ -132,8 +157,10 @@ class HierarchicalTin(QgsProcessingAlgorithm):
             "(pt_id, row, col, level: the first level using it, filled: its height was filled because the "
             "post is nodata). The <b>levels</b> table summarises each level (tolerance, triangles, errors "
             "reached, whether the tolerance was met) and <b>header</b> records the DEM and the options. "
-            "Run from the toolbox, the level and points layers are added to the project, styled by error. "
-            "The algorithm also returns the number of levels.</p>"
+            "When <i>Open output file after running algorithm</i> (or, in a batch, <i>Load layers on "
+            "completion</i>) is ticked, the level and points layers and the levels table are added to the "
+            "project, styled by error with a legend in fractions of each level's tolerance. The algorithm "
+            "also returns the number of levels and the finest level's layer (FINEST), for models.</p>"
             "<h3>Reference</h3>"
             "<p>L. Scarlatos and T. Pavlidis, <i>Adaptive hierarchical triangulation</i>, Proceedings of "
             "Auto-Carto 10 (Technical Papers of the 1991 ACSM-ASPRS Annual Convention, vol. 6), pp. 234-246, "
@@ -143,12 +170,14 @@ class HierarchicalTin(QgsProcessingAlgorithm):
 
     def initAlgorithm(self, config=None):  # noqa: N802 - QGIS API
         self.addParameter(QgsProcessingParameterRasterLayer(self.INPUT, self.tr("DEM")))
-        # Optional only so that qgis_process falls back to band 1 when BAND is not given: QGIS 3.22
-        # does not apply a band parameter's default when checking mandatory parameters.
+        # qgis_process 3.22 refuses a band parameter left out, default or not: there alone BAND is
+        # optional (band 1 all the same); elsewhere the dialog must not call a defaulted band optional.
         self.addParameter(QgsProcessingParameterBand(
-            self.BAND, self.tr("Band"), defaultValue=1, parentLayerParameterName=self.INPUT, optional=True))
+            self.BAND, self.tr("Band"), defaultValue=1, parentLayerParameterName=self.INPUT,
+            optional=QgsApplication.platform() == "qgis_process"))
         self.addParameter(QgsProcessingParameterString(
-            self.TOLERANCES, self.tr("Tolerances (m), coarsest level first, comma-separated"),
+            self.TOLERANCES, self.tr("Tolerances (m), coarsest level first, separated by commas, semicolons or "
+                                     "spaces"),
             defaultValue="80,40,20,10"))
         self.addParameter(QgsProcessingParameterEnum(
             self.METHOD, self.tr("Method"),
@@ -161,13 +190,11 @@ class HierarchicalTin(QgsProcessingAlgorithm):
                 options=[self.tr("Above the level tolerance"),
                          self.tr("Above a percentage of the triangle's largest error")],
                 defaultValue=0),
-            QgsProcessingParameterNumber(
-                self.PERCENT, self.tr("Percentage of the triangle's largest error"), type=DOUBLE,
-                defaultValue=75.0, minValue=0.0, maxValue=100.0),
+            self.percent_parameter(),
             QgsProcessingParameterEnum(
-                self.CENTER, self.tr("Centre split"),
-                options=[self.tr("Only when at least as significant as the edge point"),
-                         self.tr("Usual largest-error measure")],
+                self.CENTER, self.tr("Also split at the centre, with one split edge"),
+                options=[self.tr("Only when the centre's error is at least the edge point's (the paper's advice)"),
+                         self.tr("Whenever the centre's error is significant")],
                 defaultValue=0),
             QgsProcessingParameterNumber(
                 self.MAX_TRIANGLES, self.tr("Maximum triangles per level (0: no cap)"), type=INTEGER,
@@ -194,10 +221,25 @@ class HierarchicalTin(QgsProcessingAlgorithm):
         self.addParameter(QgsProcessingParameterFileDestination(
             self.OUTPUT, self.tr("Hierarchical TIN"), fileFilter=self.tr("GeoPackage (*.gpkg *.GPKG)")))
         self.addOutput(QgsProcessingOutputNumber(self.LEVELS, self.tr("Number of levels")))
+        # For models: the layer users most often chain onto (the file itself is OUTPUT).
+        self.addOutput(QgsProcessingOutputVectorLayer(self.FINEST, self.tr("Finest level")))
+
+    def percent_parameter(self):
+        parameter = QgsProcessingParameterNumber(
+            self.PERCENT, self.tr("Percentage of the triangle's largest error"), type=DOUBLE,
+            defaultValue=75.0, minValue=0.0, maxValue=100.0)
+        parameter.setMetadata({"widget_wrapper": {"decimals": 1}})
+        return parameter
 
     def checkParameterValues(self, parameters, context):  # noqa: N802 - QGIS API
         """QGIS's own checks, which run first; where QGIS only names the parameter it refuses (or says
         "not found" of a file that is there but no raster), say what is wrong and what to do."""
+        if parameters.get(self.BAND) is None:
+            # QGIS 3.22 refuses a band parameter left out even when it has a default (band 1 here).
+            parameters = dict(parameters, **{self.BAND: 1})
+        band = parameters.get(self.BAND)
+        if not self.is_whole_number(band):
+            return False, self.tr("BAND: expected a whole number such as 1, got {!r}").format(band)
         ok, message = super().checkParameterValues(parameters, context)
         if not ok:
             for definition in self.parameterDefinitions():
@@ -217,7 +259,7 @@ class HierarchicalTin(QgsProcessingAlgorithm):
                 return None
         elif name == self.TOLERANCES:
             try:
-                parse_tolerances(value if isinstance(value, str) else "")
+                parse_tolerances(value if isinstance(value, (str, list, tuple)) else "")
             except InputError as error:
                 return str(error)
         elif name == self.PERCENT:
@@ -225,6 +267,17 @@ class HierarchicalTin(QgsProcessingAlgorithm):
         elif name == self.MAX_TRIANGLES:
             return self.max_triangles_error(value)
         return None
+
+    @staticmethod
+    def is_whole_number(value):
+        """QGIS rounds 1.5 to band 2 and reads "abc" as band 1: only whole numbers are bands."""
+        if isinstance(value, bool):
+            return False
+        if isinstance(value, int):
+            return True
+        if isinstance(value, float):
+            return value.is_integer()
+        return isinstance(value, str) and value.strip().isdigit()
 
     def percent_error(self, shown):
         return self.tr("PERCENT must be greater than 0 and at most 100 (got {}).").format(shown)
@@ -245,10 +298,15 @@ class HierarchicalTin(QgsProcessingAlgorithm):
             raise QgsProcessingException(self.tr("BAND: band {} does not exist; {} has {} band{}.").format(
                 band, layer.name(), count, "" if count == 1 else "s"))
 
+        given = parameters.get(self.TOLERANCES)
+        if not isinstance(given, (list, tuple)):  # processing.run() may pass a list of numbers
+            given = self.parameterAsString(parameters, self.TOLERANCES, context)
         try:
-            tolerances = parse_tolerances(self.parameterAsString(parameters, self.TOLERANCES, context))
+            tolerances = parse_tolerances(given)
         except InputError as error:
             raise QgsProcessingException(str(error)) from None
+        feedback.pushInfo(self.tr("Tolerances read as {} (m): {} level{}").format(
+            ", ".join(f"{t:g}" for t in tolerances), len(tolerances), "" if len(tolerances) == 1 else "s"))
 
         percent = self.parameterAsDouble(parameters, self.PERCENT, context)
         if not 0.0 < percent <= 100.0:
@@ -274,6 +332,7 @@ class HierarchicalTin(QgsProcessingAlgorithm):
         centre = self.CENTRES[self.parameterAsEnum(parameters, self.CENTER, context)]
 
         try:
+            feedback.setProgressText(self.tr("Reading the DEM"))
             dem = read_dem(dataset, band=band)
             for warning in dem.warnings:
                 feedback.pushWarning(warning)
@@ -286,10 +345,11 @@ class HierarchicalTin(QgsProcessingAlgorithm):
                 flips=self.parameterAsBool(parameters, self.FLIPS, context),
                 guard=self.parameterAsBool(parameters, self.GUARD, context),
                 worst_first=self.parameterAsBool(parameters, self.WORST_FIRST, context),
-                progress=self.progress_between(feedback, READ_END, BUILD_END),
-                is_cancelled=feedback.isCanceled)
+                progress=self.level_progress(feedback, tolerances),
+                is_cancelled=feedback.isCanceled, on_level=self.level_done(feedback, tolerances))
             self.report_levels(hierarchy, max_triangles, feedback)
 
+            feedback.setProgressText(self.tr("Writing the GeoPackage"))
             write_geopackage(
                 output, hierarchy, dem, progress=self.progress_between(feedback, BUILD_END, 100.0),
                 is_cancelled=feedback.isCanceled, log=feedback.pushDebugInfo)
@@ -299,9 +359,28 @@ class HierarchicalTin(QgsProcessingAlgorithm):
             # The core writes atomically, so a cancelled run leaves no partial GeoPackage to return.
             raise QgsProcessingException(self.tr("Cancelled: nothing was written.")) from None
 
-        if context.project() is not None:
-            self.load_on_completion(output, hierarchy, context)
-        return {self.OUTPUT: output, self.LEVELS: len(hierarchy.levels)}
+        project = self.destination_project(parameters)
+        if project is not None:
+            self.load_on_completion(output, hierarchy, context, project, self.layer_stem(parameters, layer, output))
+        return {self.OUTPUT: output, self.LEVELS: len(hierarchy.levels),
+                self.FINEST: f"{output}|layername=level_{len(hierarchy.levels)}"}
+
+    def destination_project(self, parameters):
+        """The project the user asked the output to be loaded into, or None: QGIS's rule, as its
+        dialog ("Open output file after running algorithm") and batch interface ("Load layers on
+        completion") set it, and as models leave it unset for intermediate outputs."""
+        value = parameters.get(self.OUTPUT)
+        if isinstance(value, QgsProcessingOutputLayerDefinition):
+            return value.destinationProject
+        return None
+
+    def layer_stem(self, parameters, dem_layer, output):
+        """Layer names start with the file's name, or the DEM's when the file is a temporary one."""
+        value = parameters.get(self.OUTPUT)
+        sink = value.sink.staticValue() if isinstance(value, QgsProcessingOutputLayerDefinition) else value
+        if sink == QgsProcessing.TEMPORARY_OUTPUT:
+            return dem_layer.name()
+        return Path(output).stem
 
     def dem_dataset(self, layer):
         """The name GDAL opens the raster by; only file rasters read through GDAL qualify."""
@@ -321,6 +400,26 @@ class HierarchicalTin(QgsProcessingAlgorithm):
             feedback.setProgress(start + (end - start) * min(max(fraction, 0.0), 1.0))
         return progress
 
+    def level_progress(self, feedback, tolerances):
+        """The bar over the building stage, and "Level k of n" as each level starts."""
+        bar = self.progress_between(feedback, READ_END, BUILD_END)
+        shown = [0]
+
+        def progress(fraction):
+            level = min(int(fraction * len(tolerances)) + 1, len(tolerances))
+            if level != shown[0] and fraction < 1.0:
+                shown[0] = level
+                feedback.setProgressText(self.tr("Level {} of {} ({:g} m)").format(
+                    level, len(tolerances), tolerances[level - 1]))
+            bar(fraction)
+        return progress
+
+    def level_done(self, feedback, tolerances):
+        def done(number, summary):
+            feedback.pushInfo(self.tr("Level {} of {} done: {:,} triangles, largest error {:.2f} m, {} passes").format(
+                number, len(tolerances), summary["triangles"], summary["error"], summary["passes"]))
+        return done
+
     def report_levels(self, hierarchy, max_triangles, feedback):
         for number, level in enumerate(hierarchy.levels, start=1):
             if level.met:
@@ -331,22 +430,22 @@ class HierarchicalTin(QgsProcessingAlgorithm):
                 "Level {}: tolerance {:g} m, {} triangles, largest error {:.2f} m, RMSE {:.2f} m, {}").format(
                 number, level.tolerance, level.n_triangles, level.error, level.rmse, outcome))
 
-    def load_on_completion(self, output, hierarchy, context):
-        """Asks the toolbox to add the level and points layers to the project once the run has finished.
-
-        qgis_process and processing.run() ignore this request, so it is safe in every context.
-        """
-        stem = Path(output).stem
+    def load_on_completion(self, output, hierarchy, context, project, stem):
+        """Asks QGIS to add the level and points layers and the levels table to `project` once the
+        run has finished."""
         count = len(hierarchy.levels)
+        template = LEVEL_STYLE.read_text(encoding="utf-8") if LEVEL_STYLE.is_file() else None
         layers = [(f"level_{number}", self.tr("{} level {} ({:g} m)").format(stem, number, level.tolerance),
-                   LEVEL_STYLE, number == count, number)
+                   template and level_style(template, level.tolerance), number == count, number)
                   for number, level in enumerate(hierarchy.levels, start=1)]
         # Only the finest level starts visible: the levels overlap, and the points of every level at
         # once hide the triangles.
-        layers.append(("points", self.tr("{} points").format(stem), POINTS_STYLE, False, count + 1))
+        points_style = POINTS_STYLE.read_text(encoding="utf-8") if POINTS_STYLE.is_file() else None
+        layers.append(("points", self.tr("{} points").format(stem), points_style, False, count + 1))
+        layers.append(("levels", self.tr("{} levels").format(stem), None, True, count + 2))
         for table, name, style, visible, sort_key in layers:
             details = QgsProcessingContext.LayerDetails(
-                name, context.project(), self.OUTPUT, QgsProcessingUtils.LayerHint.Vector)
+                name, project, self.OUTPUT, QgsProcessingUtils.LayerHint.Vector)
             details.forceName = True  # otherwise "use file name as layer name" gives every level the same name
             if hasattr(QgsProcessingContext.LayerDetails, "groupName"):  # newer QGIS: group and order them
                 details.groupName = stem

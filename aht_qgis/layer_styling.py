@@ -2,27 +2,29 @@
 """Styles the layers the Processing toolbox loads into the project once the algorithm has finished."""
 from qgis.core import QgsProcessingLayerPostProcessorInterface
 from qgis.PyQt import sip
+from qgis.PyQt.QtXml import QDomDocument
 
 
 class StyleLoadedLayer(QgsProcessingLayerPostProcessorInterface):
     """Styles a loaded layer and sets whether it starts visible in the layer tree.
 
-    The style is the one the core stored in the GeoPackage (written from the plugin's QML), so the
-    layer looks the same as when the file is opened later; the plugin's QML file if it has none.
+    The style is the one the core stored in the GeoPackage, so the layer looks the same as when the
+    file is opened later; `qml` (the same style, as text) if the file has none.
     """
 
-    def __init__(self, style_path, visible):
+    def __init__(self, qml, visible):
         super().__init__()
-        self.style_path = style_path
+        self.qml = qml
         self.visible = visible
 
     def postProcessLayer(self, layer, context, feedback):  # noqa: N802 - QGIS API
         message, ok = layer.loadDefaultStyle()
-        if not ok and self.style_path.is_file():
-            # True: read the QML file itself (without it, QGIS prefers a style stored in the GeoPackage).
-            message, ok = layer.loadNamedStyle(str(self.style_path), True)
+        if not ok and self.qml:
+            document = QDomDocument()
+            document.setContent(self.qml)
+            ok, message = layer.importNamedStyle(document)
             if not ok:
-                feedback.reportError(f"Could not apply the style {self.style_path.name} to {layer.name()}: {message}")
+                feedback.reportError(f"Could not apply the plugin's style to {layer.name()}: {message}")
         project = context.project()
         tree_layer = project.layerTreeRoot().findLayer(layer.id()) if project is not None else None
         if tree_layer is not None:
@@ -37,8 +39,8 @@ class StyleLoadedLayer(QgsProcessingLayerPostProcessorInterface):
 _kept_alive = []
 
 
-def style_loaded_layer(style_path, visible):
+def style_loaded_layer(qml, visible):
     _kept_alive[:] = [processor for processor in _kept_alive if not sip.isdeleted(processor)]
-    processor = StyleLoadedLayer(style_path, visible)
+    processor = StyleLoadedLayer(qml, visible)
     _kept_alive.append(processor)
     return processor

@@ -3,6 +3,7 @@
 from pathlib import Path
 
 RESOURCES = Path(__file__).resolve().parent / "resources"
+HELP = Path(__file__).resolve().parent / "README.md"  # the project's README, shipped in the plugin
 ICON = RESOURCES / "aht.svg"
 LEVEL_STYLE = RESOURCES / "level.qml"
 POINTS_STYLE = RESOURCES / "points.qml"

@@ -23,7 +23,9 @@ COLOURS = {"aht, defaults": "#b2182b", "aht, paper": "#f4a582", "De Floriani 198
            "pydelatin": "#4d9221", "pymartini": "#8073ac"}
 
 
-def make(out, doc, z, valid, spacing, name):
+def make(out, doc, z, valid, spacing, name, with_anchors=True):
+    if not with_anchors:  # every other figure sets us beside pydelatin and pymartini
+        return [levels_over_hillshade(out)]
     figures = [triangles_against_tolerance(out, doc, z, valid, spacing, name),
                sliver_distributions(out, z, valid, spacing, name),
                time_against_size(out, doc.growth_result),
@@ -47,7 +49,8 @@ def triangles_against_tolerance(out, doc, z, valid, spacing, name):
              "pymartini": [r for r in rows if r["method"] == "pymartini"]}
     for label, data in lines.items():
         ax.plot([r["tolerance"] for r in data], [r["triangles"] for r in data], "o-", label=label, color=COLOURS[label])
-    for label, kw in (("aht, paper", dict(OPTIONS[1], **PAPER_CONFIG)), ("De Floriani 1984", dict(PAPER_CONFIG, method="defloriani"))):
+    for label, kw in (("aht, paper", dict(OPTIONS[1], **PAPER_CONFIG)),
+                      ("De Floriani 1984", dict(PAPER_CONFIG, method="defloriani"))):
         h = build_hierarchy(z, valid, spacing, series, **kw)
         ax.plot(series, [level.n_triangles for level in h.levels], "o-", label=label, color=COLOURS[label])
     ax.set_xscale("log")

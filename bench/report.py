@@ -33,50 +33,37 @@ def main(argv=None):
     parser.add_argument("--smoke", action="store_true", help="small inputs, one repeat, into build/bench-smoke")
     parser.add_argument("--out", help="folder for benchmarks.md and the plots (default docs/)")
     parser.add_argument("--repeat", type=int, default=3, help="runs per timing; the median is reported")
+    parser.add_argument("--no-anchors", action="store_true",
+                        help="leave out every comparison with pydelatin and pymartini (not installed)")
     args = parser.parse_args(argv)
     smoke = args.smoke
     out = args.out or os.path.join(REPO, "build/bench-smoke" if smoke else "docs")
     repeat = 1 if smoke else args.repeat
     os.makedirs(out, exist_ok=True)
-    if not anchors.available():
-        sys.exit("bench: pydelatin and pymartini are missing: run `make bench`, which installs them in a venv")
+    with_anchors = not args.no_anchors
+    if with_anchors and not anchors.available():
+        sys.exit("bench: pydelatin and pymartini are missing: run `make bench`, which installs them in a venv, "
+                 "or pass --no-anchors")
     work = tempfile.mkdtemp(prefix="aht-bench-")
     started = time.time()
-    doc = Document(smoke, repeat)
+    doc = Document(smoke, repeat, with_anchors)
 
     say("paper tables on the four windows")
     doc.paper_tables(paper_tables.windows())
     tiles = ["pysheds_dem.tif"] if smoke else [WINDOWS[t][0] for t in WINDOWS]
     say(f"paper measures on whole tiles {tiles}")
     doc.whole_tiles(paper_tables.whole_tiles(tiles))
-    lean_tiles = ["pysheds_dem.tif"] if smoke else list(lean.TILES)
-    say(f"lean levels against pydelatin on {lean_tiles}")
-    doc.lean(lean.tiles(lean_tiles, lean.SERIES))
-
     scale_size = 150 if smoke else None
     scale_name = f"{os.path.basename(SCALE_DEM)}" + (f" (top-left {scale_size}^2 crop)" if smoke else "")
-    say("modern anchors")
-    rows = []
-    for terrain, (name, r, c, _) in WINDOWS.items():
-        rows += anchors.compare(f"{terrain} window", *window(name, r, c, 75), (80, 40, 20, 10), repeat)
     z, valid, spacing = window(SCALE_DEM, 0, 0, scale_size)
-    rows += anchors.compare(scale_name, z, valid, spacing, SCALE_SERIES, repeat)
-    doc.anchors(rows)
-
-    say("speed against pydelatin")
     scale_path = SCALE_DEM
     if smoke:
         scale_path = os.path.join(work, "crop.tif")
         gdal.Translate(scale_path, SCALE_DEM, srcWin=[0, 0, scale_size, scale_size])
-    doc.speed(speed.engine_against_delatin(scale_path, SCALE_SERIES, repeat),
-              speed.peak_memory(scale_path, SCALE_SERIES))
-    say("growth")
-    sizes = (50, 100, 150) if smoke else (150, 300, 600, 1201)
-    doc.growth(speed.growth(SCALE_DEM, sizes, SCALE_SERIES, repeat))
-    if not smoke:
-        say("Borneo mosaic")
-        vrt = speed.mosaic(os.path.join(DEM, "borneo"), os.path.join(work, "borneo.vrt"))
-        doc.large(speed.large(vrt, SCALE_SERIES, repeat))
+    if with_anchors:
+        against_anchors(doc, smoke, repeat, scale_path, scale_name, (z, valid, spacing), work)
+    else:
+        doc.add("## Beside pydelatin and pymartini", "", "Left out: they could not be installed from PyPI.", "")
 
     say("writer throughput")
     doc.writer(writer_ratio(scale_path, (80, 40, 20, 10), repeat, work))
@@ -88,6 +75,30 @@ def main(argv=None):
     with open(path, "w", encoding="utf-8") as f:
         f.write(doc.text())
     say(f"wrote {path}")
+
+
+def against_anchors(doc, smoke, repeat, scale_path, scale_name, scale, work):
+    """Everything measured beside pydelatin and pymartini."""
+    lean_tiles = ["pysheds_dem.tif"] if smoke else list(lean.TILES)
+    say(f"lean levels against pydelatin on {lean_tiles}")
+    doc.lean(lean.tiles(lean_tiles, lean.SERIES))
+    say("modern anchors")
+    rows = []
+    for terrain, (name, r, c, _) in WINDOWS.items():
+        rows += anchors.compare(f"{terrain} window", *window(name, r, c, 75), (80, 40, 20, 10), repeat)
+    rows += anchors.compare(scale_name, *scale, SCALE_SERIES, repeat)
+    doc.anchors(rows)
+
+    say("speed against pydelatin")
+    doc.speed(speed.engine_against_delatin(scale_path, SCALE_SERIES, repeat),
+              speed.peak_memory(scale_path, SCALE_SERIES))
+    say("growth")
+    sizes = (50, 100, 150) if smoke else (150, 300, 600, 1201)
+    doc.growth(speed.growth(SCALE_DEM, sizes, SCALE_SERIES, repeat))
+    if not smoke:
+        say("Borneo mosaic")
+        vrt = speed.mosaic(os.path.join(DEM, "borneo"), os.path.join(work, "borneo.vrt"))
+        doc.large(speed.large(vrt, SCALE_SERIES, repeat))
 
 
 def say(message):
@@ -115,8 +126,8 @@ def fmt(value, digits=2):
 
 
 class Document:
-    def __init__(self, smoke, repeat):
-        self.smoke, self.repeat = smoke, repeat
+    def __init__(self, smoke, repeat, with_anchors=True):
+        self.smoke, self.repeat, self.with_anchors = smoke, repeat, with_anchors
         self.parts = []
         self.figures = {}
 
@@ -127,8 +138,12 @@ class Document:
         return "\n".join(self.parts) + "\n"
 
     def header(self):
-        import pydelatin
-        import pymartini
+        versions = "pydelatin and pymartini not installed"
+        if self.with_anchors:
+            import pydelatin
+            import pymartini
+            versions = (f"pydelatin {getattr(pydelatin, '__version__', '?')}, "
+                        f"pymartini {getattr(pymartini, '__version__', '?')}")
 
         cpu = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name")),
                    platform.processor()) if os.path.exists("/proc/cpuinfo") else platform.processor()
@@ -139,8 +154,7 @@ class Document:
             + (" — SMOKE RUN: small inputs, one repeat; not the published figures" if self.smoke else "") + ".",
             f"Machine: {cpu}, {os.cpu_count()} cores, {memory:.0f} GiB; {platform.platform()}.",
             f"Software: Python {platform.python_version()}, numpy {np.__version__}, GDAL {gdal.__version__}, "
-            f"SQLite {sqlite3.sqlite_version}, pydelatin {getattr(pydelatin, '__version__', '?')}, "
-            f"pymartini {getattr(pymartini, '__version__', '?')}.",
+            f"SQLite {sqlite3.sqlite_version}, {versions}.",
             f"Times are medians of {self.repeat} runs on this machine; ratios are against pydelatin measured in the "
             "same run. Errors are measured by our own checker at every valid post. Sliveriness is the paper's "
             "perimeter² / area in ground units, normalised to 1 for an equilateral triangle (mean over the "
@@ -169,17 +183,20 @@ class Document:
                 for t in terrains:
                     ours = measured[t][1][method][key]
                     paper = paper_tables.PAPER[key].get(method)
-                    given = "" if paper is None else f" ({fmt(paper[aoi_index[t]], digits)} / {fmt(paper[aoi_index[t] + 1], digits)})"
+                    a, b = (None, None) if paper is None else (paper[aoi_index[t]], paper[aoi_index[t] + 1])
+                    given = "" if paper is None else f" ({fmt(a, digits)} / {fmt(b, digits)})"
                     cells.append((fmt(ours, digits) if digits else fmt(int(ours))) + given)
                 self.add(f"| {method} | " + " | ".join(cells) + " |")
             self.add("")
         ratios = {t: measured[t][1]["DeFloriani-1"]["sliver"] / measured[t][1]["Option 1"]["sliver"] for t in terrains}
-        fewer = [t for t in terrains if measured[t][1]["Option 1"]["finest"] <= measured[t][1]["DeFloriani-1"]["finest"]]
+        fewer = [t for t in terrains
+                 if measured[t][1]["Option 1"]["finest"] <= measured[t][1]["DeFloriani-1"]["finest"]]
         self.add("**Targets.** Option 1's mean sliveriness is "
                  + ", ".join(f"1/{ratios[t]:.1f} ({t})" for t in terrains)
                  + " of De Floriani's (target: at most 1/5 on every window: "
                  + ("met" if min(ratios.values()) >= 5 else "NOT met") + "). Option 1 has no more finest-level "
-                 f"triangles than De Floriani on {len(fewer)} of 4 windows ({', '.join(fewer) or 'none'}; target: 3).", "",
+                 f"triangles than De Floriani on {len(fewer)} of 4 windows ({', '.join(fewer) or 'none'}; "
+                 "target: 3).", "",
                  "**Where we agree with the paper, and where not.** The shape of every result is the paper's: the "
                  "adaptive options are an order of magnitude less slivery than De Floriani, whose hierarchy needs "
                  "three to four times the levels for about 2.5 children per parent; options 1 and 2 beat 3 and 4 "
@@ -245,7 +262,8 @@ class Document:
                  "row is one level of the hierarchy built for the whole series in one run (its time is the whole "
                  "series'). Voids are filled by GDAL for the anchors, which know no nodata; our errors and theirs "
                  "are measured at valid posts only.", "",
-                 "| DEM | tolerance | method | triangles | vertices | sliveriness | max error (checked) | covers | seconds |",
+                 "| DEM | tolerance | method | triangles | vertices | sliveriness | max error (checked) | covers "
+                 "| seconds |",
                  "|---|---|---|---|---|---|---|---|---|")
         for r in rows:
             self.add(f"| {r['dem']} | {fmt(float(r['tolerance']), 0)} | {r['method']} | {fmt(r['triangles'])} | "
@@ -268,14 +286,16 @@ class Document:
     # -- speed -------------------------------------------------------------------
     def speed(self, s, memory):
         self.add("## Speed and memory", "",
-                 f"{s['dem']} ({s['shape'][0]} x {s['shape'][1]} posts), levels {', '.join(map(str, s['tolerances']))} m "
-                 f"({', '.join(fmt(n) for n in s['levels'])} triangles); pydelatin builds one {s['tolerances'][-1]} m mesh "
+                 f"{s['dem']} ({s['shape'][0]} x {s['shape'][1]} posts), levels "
+                 f"{', '.join(map(str, s['tolerances']))} m ({', '.join(fmt(n) for n in s['levels'])} triangles); "
+                 f"pydelatin builds one {s['tolerances'][-1]} m mesh "
                  f"({fmt(s['delatin_triangles'])} triangles) of the same tile. Medians of {s['repeat']} runs.", "",
                  "| measure | seconds | ratio to pydelatin |", "|---|---|---|",
                  f"| pydelatin, one {s['tolerances'][-1]} m mesh | {fmt(s['delatin_s'], 2)} | 1 |",
                  f"| engine (build_hierarchy) | {fmt(s['engine_s'], 2)} | {fmt(s['engine_ratio'], 1)} "
                  f"(target: at most 8.7: {lean.met(s['engine_ratio'] <= 8.7)}) |",
-                 f"| whole run (read, build, write GeoPackage) | {fmt(s['whole_run_s'], 2)} | {fmt(s['whole_ratio'], 1)} |",
+                 f"| whole run (read, build, write GeoPackage) | {fmt(s['whole_run_s'], 2)} | "
+                 f"{fmt(s['whole_ratio'], 1)} |",
                  "",
                  f"A cancel is answered within {s['cancel_gap_s']:.2f} s: the widest gap between two of the "
                  "engine's is_cancelled() calls in those runs (target: under a second).", "",
@@ -303,8 +323,9 @@ class Document:
                            "exponent": growth_exponent(posts, [r["engine_s"] for r in g["rows"]] + [b["engine_s"]])}
         self.add(f"**The Borneo strip** ({b['dem']}, a VRT of the 7 tiles, {b['shape'][0]} x {b['shape'][1]} = "
                  f"{fmt(b['posts'])} posts, levels {', '.join(map(str, b['tolerances']))} m): engine "
-                 f"{b['engine_s']:.1f} s, pydelatin {b['tolerances'][-1]} m {b['delatin_s']:.1f} s (ratio {b['ratio']:.1f}); "
-                 f"levels {', '.join(fmt(n) for n in b['levels'])} triangles; peak memory {b['memory']['peak_mb']:.0f} MB. "
+                 f"{b['engine_s']:.1f} s, pydelatin {b['tolerances'][-1]} m {b['delatin_s']:.1f} s "
+                 f"(ratio {b['ratio']:.1f}); levels {', '.join(fmt(n) for n in b['levels'])} triangles; "
+                 f"peak memory {b['memory']['peak_mb']:.0f} MB. "
                  f"Medians of {b['repeat']} runs. With it beside the crops, the fitted exponent is "
                  f"{g['with_large']['exponent']:.2f}.", "")
 
@@ -320,7 +341,7 @@ class Document:
         from . import plots
 
         self.add("## Plots", "")
-        for file, caption in plots.make(out, self, z, valid, spacing, name):
+        for file, caption in plots.make(out, self, z, valid, spacing, name, self.with_anchors):
             self.add(f"![{caption}]({file})", "", f"*{caption}*", "")
 
     def footer(self, seconds):

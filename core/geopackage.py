@@ -24,6 +24,7 @@ from osgeo import gdal, ogr, osr
 
 from .errors import Cancelled, InputError
 from .hierarchy import SPLIT_NAMES, Hierarchy, Level
+from .styles import level_style
 
 CHUNK = 50_000  # rows per executemany(): bounds memory, and how often is_cancelled() is asked
 
@@ -34,7 +35,7 @@ _LEVEL_FIELDS = (("tri_id", ogr.OFTInteger), ("parent_id", ogr.OFTInteger),
                  ("v1", ogr.OFTInteger), ("v2", ogr.OFTInteger), ("v3", ogr.OFTInteger),
                  ("max_error", ogr.OFTReal), ("sliver", ogr.OFTReal), ("split", ogr.OFTString))
 _POINT_FIELDS = (("pt_id", ogr.OFTInteger), ("row", ogr.OFTInteger), ("col", ogr.OFTInteger),
-                 ("level", ogr.OFTInteger), ("filled", ogr.OFTInteger))
+                 ("level", ogr.OFTInteger), ("filled", ogr.OFTInteger), ("z", ogr.OFTReal))
 _LEVELS_FIELDS = (("level", ogr.OFTInteger), ("tolerance", ogr.OFTReal), ("n_points", ogr.OFTInteger),
                   ("n_triangles", ogr.OFTInteger), ("max_error", ogr.OFTReal), ("rmse", ogr.OFTReal),
                   ("mean_sliver", ogr.OFTReal), ("mean_children", ogr.OFTReal), ("met", ogr.OFTInteger))
@@ -42,7 +43,7 @@ _HEADER_FIELDS = (("origin_x", ogr.OFTReal), ("origin_y", ogr.OFTReal), ("spacin
                   ("spacing_y", ogr.OFTReal), ("rows", ogr.OFTInteger), ("cols", ogr.OFTInteger),
                   ("z_min", ogr.OFTReal), ("z_max", ogr.OFTReal), ("n_levels", ogr.OFTInteger),
                   ("crs", ogr.OFTString), ("method", ogr.OFTString), ("options", ogr.OFTString),
-                  ("source", ogr.OFTString), ("version", ogr.OFTString))
+                  ("source", ogr.OFTString), ("band", ogr.OFTInteger), ("version", ogr.OFTString))
 # QGIS's own layer_styles schema (QgsOgrProviderMetadata::saveStyle): QGIS applies the
 # row with useAsDefault = 1 when it opens the layer.
 _STYLE_FIELDS = (("f_table_catalog", ogr.OFTString, 256), ("f_table_schema", ogr.OFTString, 256),
@@ -280,7 +281,9 @@ class _Writer:
             _add_row(table, dict(level=k, tolerance=float(level.tolerance), n_points=int(level.n_points),
                                  n_triangles=int(level.n_triangles), max_error=float(level.error),
                                  rmse=float(level.rmse), mean_sliver=float(level.mean_sliver),
-                                 mean_children=float(level.mean_children), met=int(bool(level.met))))
+                                 # Level 1 has no parent level: "children per parent" means nothing there.
+                                 mean_children=None if k == 1 else float(level.mean_children),
+                                 met=int(bool(level.met))))
         table = _ogr_call(ds.CreateLayer, "header", None, ogr.wkbNone, ["FID=fid", "DESCRIPTION=header record"])
         _add_fields(table, _HEADER_FIELDS)
         ox, oy = dem.post_xy(dem.shape[0] - 1, 0)
@@ -290,16 +293,18 @@ class _Writer:
                              z_min=float(z.min()) if len(z) else None, z_max=float(z.max()) if len(z) else None,
                              n_levels=n, crs=dem.crs_wkt or "", method=str(h.method),
                              options=json.dumps(h.options, sort_keys=True, default=_json_default),
-                             source=dem.name, version=plugin_version()))
+                             source=dem.name, band=int(dem.band), version=plugin_version()))
         self._write_styles(ds)
 
     def _write_styles(self, ds):
         rows = []
-        for name in self.layers + ["points"]:
+        for k, name in enumerate(self.layers + ["points"]):
             # An exact name wins over a pattern; otherwise the first pattern that matches.
             qml = self.styles.get(name)
             if qml is None:
                 qml = next((q for pattern, q in self.styles.items() if fnmatch.fnmatchcase(name, pattern)), None)
+            if qml and k < len(self.layers):  # a level's classes are in fractions of its tolerance
+                qml = level_style(qml, self.h.levels[k].tolerance)
             if qml:
                 rows.append((name, qml))
         if not rows:
@@ -388,7 +393,8 @@ class _Writer:
             record["xyz"] = np.stack([x, y, self.z[start:stop]], axis=1)
             ids = np.arange(start + 1, stop + 1).tolist()
             rows = zip(ids, _split(record), ids, h.point_row[start:stop].tolist(), h.point_col[start:stop].tolist(),
-                       h.point_level[start:stop].tolist(), h.point_filled[start:stop].astype(np.int8).tolist())
+                       h.point_level[start:stop].tolist(), h.point_filled[start:stop].astype(np.int8).tolist(),
+                       self.z[start:stop].tolist())
             yield rows, np.stack([x, x, y, y], axis=1)
 
 

@@ -32,7 +32,7 @@ class Level:
     error: float            # largest error over the level's valid posts
     rmse: float             # root mean square error over the level's valid posts
     met: bool               # False when the triangle cap stopped the level before its tolerance held
-    mean_children: float    # triangles of this level per triangle of the level above (or of the start)
+    mean_children: float    # triangles of this level per triangle of the level above (NaN on level 1)
     passes: int             # split passes the level took
     created: int            # triangles created by those passes, intermediate ones included
 

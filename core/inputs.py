@@ -32,15 +32,20 @@ def parse_tolerances(text):
         except (TypeError, ValueError):
             raise InputError(f"tolerances: expected numbers such as '80, 40, 20, 10', got {item!r}") from None
         if not math.isfinite(value) or value <= 0:
-            raise InputError(f"tolerances: expected positive heights, got {item!r}")
+            raise InputError(f"tolerances: expected positive heights, got {item!r} (a decimal comma? write "
+                             "decimals with a point, 0.5 not 0,5)")
         values.append(value)
+    read = ", ".join(f"{v:g}" for v in values)
+    how = ("separate levels with commas, semicolons or spaces, and write decimals with a point "
+           "(12.5, not 12,5)")
     for i, value in enumerate(values):
         if value in values[:i]:
-            raise InputError(f"tolerances: {value:g} appears twice: each level needs its own tolerance")
+            raise InputError(f"tolerances: {value:g} appears twice (read as {read}): each level needs its own "
+                             f"tolerance; {how}")
     for coarse, fine in zip(values, values[1:]):
         if fine >= coarse:
             raise InputError(f"tolerances: expected them to decrease from the coarsest level to the finest, "
-                             f"got {coarse:g} then {fine:g}")
+                             f"got {coarse:g} then {fine:g} (read as {read}); {how}")
     if len(values) > MAX_LEVELS:
         raise InputError(f"tolerances: at most {MAX_LEVELS} levels, got {len(values)}")
     return tuple(values)
@@ -193,5 +198,3 @@ def filled_heights(grid, posts):
     gdal.FillNodata(band, mask, max(rows, cols) * 2, 0)
     filled = band.ReadAsArray().ravel()
     return filled[posts]
-
-

@@ -193,10 +193,19 @@ class Mesh:
             progress(done)
             if len(candidates) == 0:
                 break
+            waiting = candidates[:0]
+            if self.worst_first:  # the others wait, and need no plan
+                state = self.region_errors(candidates)
+                first = schedule.worst_first(self, candidates, state)
+                candidates, waiting = candidates[first], candidates[~first]
+            allowed = None
             if self.guard:  # a thin triangle's longest edge may split the triangle across it
-                candidates = np.union1d(candidates, guard.neighbours(self, candidates))
+                extra = np.setdiff1d(guard.neighbours(self, candidates), candidates)
+                if self.worst_first:  # they split only there
+                    allowed = ~np.isin(np.union1d(candidates, extra), extra)
+                candidates = np.union1d(candidates, extra)
+                waiting = np.setdiff1d(waiting, extra)  # in the pass now: apply() returns them
             state = self.region_errors(candidates)
-            allowed = schedule.worst_first(self, candidates, state) if self.worst_first else None
             plan = self.plan(candidates, state, tol, allowed)
             self.check_cancel()
             if cap and self.count_after(plan) > cap:
@@ -205,6 +214,7 @@ class Mesh:
                 if plan is None:
                     break
             candidates, children = self.apply(candidates, plan)
+            candidates = np.union1d(candidates, waiting)
             if self.flips:
                 # Under a cap the level may stop failing: then no flip may raise an error.
                 changed = flip(self, children, tol, same_parent=not self.free, keep_failing=met)

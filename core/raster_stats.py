@@ -263,8 +263,8 @@ def _region_maxima(t, region, error, post, m, raster_order):
     found = np.full((m, 4), -1, np.int64)
     for g in range(4):
         top[present, g] = np.maximum.reduceat(np.where(region == g, error, -1.0), starts)
-    hit = np.flatnonzero((region < NONE) & (error >= 0) & (error == top.ravel()[t.astype(np.int64) * 4
-                                                                               + np.minimum(region, 3)]))
+    at_top = top.ravel()[t.astype(np.int64) * 4 + np.minimum(region, 3)]
+    hit = np.flatnonzero((region < NONE) & (error >= 0) & (error == at_top))
     th, gh, ph = t[hit], region[hit], post[hit]
     for g in range(4):
         i = np.flatnonzero(gh == g)

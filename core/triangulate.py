@@ -27,7 +27,7 @@ STARTS = ("grid", "rectangle")
 def build_hierarchy(z, valid=None, spacing=(1.0, 1.0), tolerances=(10.0,), *, method="adaptive",
                     significance="tolerance", percent=75.0, centre="edge", max_triangles=0,
                     start="grid", cell=0, flips=True, guard=True, worst_first=True, initial=None,
-                    progress=None, is_cancelled=None):
+                    progress=None, is_cancelled=None, on_level=None):
     """Triangulate an elevation grid into levels of detail, coarsest first.
 
     z: (rows, cols) heights; valid: same shape, False at nodata (NaN is always nodata).
@@ -49,6 +49,9 @@ def build_hierarchy(z, valid=None, spacing=(1.0, 1.0), tolerances=(10.0,), *, me
     flips=False, guard=False, worst_first=False.
 
     progress(fraction) and is_cancelled() are optional callables; a cancel raises Cancelled.
+    on_level(number, summary), optional, is called as each level is done, with its number
+    (1-based) and a dict of tolerance, triangles, error, met, passes (triangles: those
+    holding a valid post; the tree may keep a few more).
     """
     z, valid, spacing = checked_grid(z, valid, spacing)
     tolerances = parse_tolerances(tolerances)
@@ -96,6 +99,10 @@ def build_hierarchy(z, valid=None, spacing=(1.0, 1.0), tolerances=(10.0,), *, me
             if progress is not None:
                 progress(min(1.0, (i + f) / len(tolerances)))
         raw.append(mesh.refine(tol, max_triangles, level_progress))
+        if on_level is not None:
+            r = raw[-1]
+            on_level(i + 1, {"tolerance": tol, "triangles": int((r["nvalid"] > 0).sum()), "met": bool(r["met"]),
+                             "error": float(r["max_error"].max(initial=0.0)), "passes": int(r["passes"])})
     mesh.release_triangles()  # the levels are in `raw` now
     hierarchy = _assemble(mesh, raw, method, options, mesh.check_cancel)
     if progress is not None:
@@ -117,7 +124,7 @@ def _assemble(mesh, raw, method, options, check_cancel):
     new_point[used] = np.arange(len(used))
 
     levels = []
-    previous_position, previous_count = None, mesh.initial_kept
+    previous_position, previous_count = None, 0
     for i in range(n_levels):
         check_cancel()
         r = raw[i]
@@ -144,7 +151,7 @@ def _assemble(mesh, raw, method, options, check_cancel):
             error=float(max_error.max(initial=0.0)),
             rmse=math.sqrt(r["sse"].sum() / counted) if counted else 0.0,
             met=bool(r["met"]),
-            mean_children=len(idx) / previous_count if previous_count else float("nan"),
+            mean_children=len(idx) / previous_count if i and previous_count else float("nan"),
             passes=int(r["passes"]),
             created=int(r["created"]),
         ))

@@ -60,7 +60,7 @@ def grid_hierarchy(cells=8, strides=(4, 2, 1)):
                             max_error=np.linspace(0.1, 1.7, n) / 3, split=(np.arange(n) % 6).astype(np.int8),
                             sliver=np.linspace(20.8, 90.1, n), n_points=int((first_level <= k + 1).sum()),
                             error=1.0 / (k + 1), rmse=0.1 / (k + 1), met=k != 1,
-                            mean_children=2.0 if k == 0 else ratio * ratio, passes=k + 1, created=n))
+                            mean_children=float("nan") if k == 0 else ratio * ratio, passes=k + 1, created=n))
     rows, cols = (a.ravel()[order] for a in (r, c))
     filled = np.zeros(size * size, bool)
     filled[-1] = True
@@ -79,7 +79,8 @@ def two_triangles(rows=5, cols=7, levels=2):
                       parent=np.array([-1, -1] if i == 0 else [0, 1], np.int32),
                       neighbours=np.array([[-1, -1, 1], [0, -1, -1]], np.int32), max_error=np.zeros(2),
                       split=np.zeros(2, np.int8), sliver=np.ones(2) * 1.5, n_points=4, error=0.0, rmse=0.0,
-                      met=True, mean_children=1.0, passes=0, created=0) for i in range(levels))
+                      met=True, mean_children=float("nan") if i == 0 else 1.0, passes=0, created=0)
+                for i in range(levels))
     z = np.arange(rows * cols, dtype=np.float64).reshape(rows, cols)
     return Hierarchy(shape=(rows, cols), spacing=(66.3, 92.6), point_row=pr, point_col=pc, point_z=z[pr, pc],
                      point_level=np.ones(4, np.int16), point_filled=np.zeros(4, bool), levels=out,

@@ -109,7 +109,7 @@ def test_build_hierarchy_calls_absurd_heights_an_undeclared_nodata(value, shown)
 
 
 @pytest.mark.parametrize("tolerances, kw, message", [
-    ((80, 0), {}, r"^tolerances: expected positive heights, got 0$"),
+    ((80, 0), {}, r"^tolerances: expected positive heights, got 0 \(a decimal comma\? write decimals with a point"),
     (tuple(range(170, 0, -10)), {}, r"^tolerances: at most 16 levels, got 17$"),
     ((80, 40), {"percent": -5}, r"^percent: expected a number in \(0, 100\], got -5$"),
     ((80, 40), {"percent": 150}, r"^percent: expected a number in \(0, 100\], got 150$"),

@@ -1,28 +1,50 @@
 # SPDX-License-Identifier: GPL-2.0-or-later
-"""A small run of `make bench`, so that the benchmark cannot rot (it installs pydelatin and
-pymartini from PyPI into build/bench-venv the first time)."""
+"""A small run of `make bench`, so that the benchmark cannot rot. It installs pydelatin and pymartini
+from PyPI into build/bench-venv the first time; where PyPI cannot be reached, our own benchmarks
+run anyway and the comparisons with those two are skipped, with the reason."""
 import os
 import re
 import subprocess
 import sys
 
+import pytest
+
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+OUT = os.path.join(REPO, "build", "bench-smoke")
 
 
-def test_benchmark_smoke_run_writes_every_table_and_plot():
-    out = os.path.join(REPO, "build", "bench-smoke")
+@pytest.fixture(scope="module")
+def smoke():
     done = subprocess.run([sys.executable, "bench/run_all.py", "--smoke"], cwd=REPO, capture_output=True,
                           text=True, stdin=subprocess.DEVNULL, timeout=900)
     assert done.returncode == 0, done.stderr[-3000:]
-    with open(os.path.join(out, "benchmarks.md"), encoding="utf-8") as f:
+    with open(os.path.join(OUT, "benchmarks.md"), encoding="utf-8") as f:
         text = f.read()
-    for title in ("Table 1", "Table 2a", "Table 2b", "Table 3", "Table 4", "Beside the modern single-level meshers",
-                  "Speed and memory", "Growth", "Writing the GeoPackage"):
+    left_out = re.search(r"bench: (cannot install .*)", done.stderr)
+    return text, left_out.group(1) if left_out else None
+
+
+def test_our_own_benchmarks_write_the_paper_tables_and_the_writer(smoke):
+    text, _ = smoke
+    for title in ("Table 1", "Table 2a", "Table 2b", "Table 3", "Table 4", "The same measures on whole tiles",
+                  "Writing the GeoPackage"):
         assert title in text, title
-    # The paper's targets on its windows, and every anchor mesh checked.
+    # The paper's configuration keeps the paper's result on its windows.
     assert "(target: at most 1/5 on every window: met)" in text
+    assert os.path.getsize(os.path.join(OUT, "levels_hillshade.png")) > 10_000
+
+
+def test_beside_pydelatin_and_pymartini(smoke):
+    text, left_out = smoke
+    if left_out:
+        pytest.skip(left_out)
+    for title in ("Lean levels: every level against pydelatin", "Beside the modern single-level meshers",
+                  "Speed and memory", "Growth", "Target on the windows"):
+        assert title in text, title
     assert "| NO |" not in text, "a mesh left a valid post uncovered"
+    assert "checker clean at every level (met)" in text and "identical bit for bit: yes" in text
     ratio = re.search(r"engine \(build_hierarchy\) \| ([\d.]+) \| ([\d.]+)", text)
     assert ratio and float(ratio.group(1)) > 0
-    for plot in ("triangles_vs_tolerance.png", "sliver_distribution.png", "time_vs_size.png", "levels_hillshade.png"):
-        assert os.path.getsize(os.path.join(out, plot)) > 10_000, plot
+    for plot in ("triangles_vs_tolerance.png", "sliver_distribution.png", "time_vs_size.png",
+                 "side_by_side_defaults.png", "side_by_side_paper.png"):
+        assert os.path.getsize(os.path.join(OUT, plot)) > 10_000, plot

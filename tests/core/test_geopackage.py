@@ -48,8 +48,9 @@ def assert_same(a, b):
     for la, lb in zip(a.levels, b.levels):
         for name in ("triangles", "parent", "neighbours", "max_error", "split", "sliver"):
             assert np.array_equal(getattr(la, name), getattr(lb, name)), name
-        for name in ("tolerance", "n_points", "error", "rmse", "met", "mean_children"):
+        for name in ("tolerance", "n_points", "error", "rmse", "met"):
             assert getattr(la, name) == getattr(lb, name), name
+        assert la.mean_children == lb.mean_children or (np.isnan(la.mean_children) and np.isnan(lb.mean_children))
 
 
 def table(path, sql, *args):
@@ -194,8 +195,9 @@ def test_levels_and_header_tables(grid):
     h, dem, path = grid
     levels = table(path, "SELECT level, tolerance, n_points, n_triangles, max_error, rmse, mean_sliver, "
                          "mean_children, met FROM levels ORDER BY level")
+    # Level 1 has no parent level: its children-per-parent is NULL.
     assert levels == [(k, lv.tolerance, lv.n_points, lv.n_triangles, lv.error, lv.rmse,
-                       pytest.approx(lv.mean_sliver), lv.mean_children, int(lv.met))
+                       pytest.approx(lv.mean_sliver), None if k == 1 else lv.mean_children, int(lv.met))
                       for k, lv in enumerate(h.levels, 1)]
     con = sqlite3.connect(path)
     con.row_factory = sqlite3.Row
@@ -210,6 +212,10 @@ def test_levels_and_header_tables(grid):
     assert header["crs"] == dem.crs_wkt and header["method"] == "adaptive" and header["source"] == "grid"
     assert json.loads(header["options"]) == h.options
     assert header["version"] == plugin_version()
+    assert header["band"] == dem.band
+    # Every point carries its height as an attribute too, equal to its geometry's Z.
+    assert table(path, "SELECT count(*) FROM points WHERE z IS NULL") == [(0,)]
+    assert [z for (z,) in table(path, "SELECT z FROM points ORDER BY pt_id")] == h.point_z.tolist()
 
 
 def test_version_comes_from_metadata_txt(monkeypatch, tmp_path):
@@ -557,3 +563,21 @@ def test_writes_the_same_when_the_host_turned_gdal_exceptions_on(make, tmp_path)
         for m, was in reversed(list(zip(modules, before))):  # GDAL wants the reverse order
             if not was:
                 m.DontUseExceptions()
+
+
+def test_each_level_gets_the_graduated_style_in_its_own_heights(tmp_path, make):
+    import xml.etree.ElementTree as ET
+
+    h = make.grid()
+    path = tmp_path / "styled.gpkg"
+    write_geopackage(path, h, make.dem(np.zeros(h.shape)))  # the styles from resources/
+    styles = dict(table(str(path), "SELECT f_table_name, styleQML FROM layer_styles"))
+    for k, level in enumerate(h.levels, 1):
+        root = ET.fromstring(styles[f"level_{k}"])
+        renderer = root.find("renderer-v2")
+        assert renderer.get("type") == "graduatedSymbol" and renderer.get("attr") == "max_error"
+        bounds = [(float(r.get("lower")), float(r.get("upper"))) for r in renderer.iter("range")]
+        t = level.tolerance
+        assert bounds[:4] == [(0, t / 4), (t / 4, t / 2), (t / 2, 3 * t / 4), (3 * t / 4, t)]
+        assert bounds[4][0] == t and "capped" in list(renderer.iter("range"))[4].get("label")
+        assert "expression" not in styles[f"level_{k}"], "plain fills: an expression per feature draws slowly"

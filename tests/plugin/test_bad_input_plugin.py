@@ -91,7 +91,7 @@ CASES = {
     "tolerances-negative": Case({"TOLERANCES": "80,-5"}, r"tolerances: expected positive heights, got '-5'",
                                 EXISTING),
     "tolerances-repeated": Case({"TOLERANCES": "80,40,40"},
-                                r"tolerances: 40 appears twice: each level needs its own tolerance", FRESH),
+                                r"tolerances: 40 appears twice \(read as 80, 40, 40\): each level needs its own tolerance", FRESH),
     "tolerances-17-levels": Case({"TOLERANCES": ",".join(str(10 * k) for k in range(17, 0, -1))},
                                  r"tolerances: at most 16 levels, got 17", EXISTING),
     # options (test_qgis_process.py runs PERCENT 0)

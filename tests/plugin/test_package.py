@@ -35,7 +35,7 @@ def test_zip_holds_the_plugin_the_core_the_resources_and_metadata_only(package):
     expected = (files_under(REPO / "aht_qgis")
                 | {f"core/{name}" for name in files_under(REPO / "core")}
                 | {f"resources/{name}" for name in files_under(REPO / "resources")}
-                | {"metadata.txt", "LICENSE"})
+                | {"metadata.txt", "LICENSE", "README.md"})
     assert files == expected
     assert "__init__.py" in files and "core/__init__.py" in files
     assert not [name for name in names(package) if "__pycache__" in name or name.endswith(".pyc")
@@ -57,7 +57,7 @@ def test_metadata_has_what_the_plugin_repository_requires(package):
         assert not [key for key in REQUIRED_METADATA if not general.get(key, "").strip()]
         assert general["qgisMinimumVersion"] == "3.22"
         assert general["hasProcessingProvider"] == "yes"
-        assert general["category"] == "Analysis"
+        assert general["category"] == "Raster"  # one of QGIS's: Raster, Vector, Database, Mesh, Web
         assert f"aht/{general['icon']}" in archive.namelist()
         for key in ("homepage", "tracker", "repository"):
             url = urlparse(general[key])

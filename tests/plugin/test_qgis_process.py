@@ -51,9 +51,13 @@ def test_runs_on_real_dems(run_algorithm, srtm_crop, tmp_path, dem, tolerances, 
     done, answer = run_algorithm(INPUT=dem(srtm_crop), TOLERANCES=tolerances, OUTPUT=output)
     assert done.returncode == 0, done.stdout + done.stderr
     levels = len(tolerances.split(","))
-    assert answer["results"] == {"OUTPUT": str(output), "LEVELS": levels}
+    assert answer["results"] == {"OUTPUT": str(output), "LEVELS": levels,
+                                 "FINEST": f"{output}|layername=level_{levels}"}
     info = answer["log"]["info"]
-    assert [line.split(":")[0] for line in info if line.startswith("Level ")] == \
+    # Each level as soon as it is done, then the summary of every level.
+    assert [line.split(":")[0] for line in info if " done: " in line] == \
+        [f"Level {k} of {levels} done" for k in range(1, levels + 1)]
+    assert [line.split(":")[0] for line in info if line.startswith("Level ") and " done: " not in line] == \
         [f"Level {k}" for k in range(1, levels + 1)]
     warnings = answer["log"].get("warning", [])
     if warns:

@@ -5,18 +5,26 @@ test_toolbox.py runs it in a process of its own: PYTHONPATH holds the unpacked p
 with aht/ in it) and QGIS's own Python plugins (for `processing`), QGIS_CUSTOM_CONFIG_PATH a
 throwaway profile.
 
-    toolbox_run.py DEM OUTPUT TOLERANCES [--cancel]
+    toolbox_run.py SPEC
+
+SPEC is JSON: {"parameters": {...}, "load": true|false, "cancel": false, "via": "run" | "processing.run"}.
+"load" wraps OUTPUT as the dialog does when "Open output file after running algorithm" is ticked
+(a QgsProcessingOutputLayerDefinition whose destinationProject is the project); OUTPUT
+"TEMPORARY_OUTPUT" stays as it is.
 """
 import json
 import sys
 
-from qgis.core import QgsApplication, QgsProcessingContext, QgsProcessingFeedback, QgsProject, QgsRenderContext
+from qgis.core import (QgsApplication, QgsProcessingContext, QgsProcessingFeedback, QgsProcessingOutputLayerDefinition,
+                       QgsProject, QgsRenderContext)
 
 
 class RecordingFeedback(QgsProcessingFeedback):
     def __init__(self):
         super().__init__()
-        self.messages = {"info": [], "warning": [], "error": []}
+        self.messages = {"info": [], "warning": [], "error": [], "progress_text": []}
+        self.progress = []
+        self.progressChanged.connect(self.progress.append)
 
     def pushInfo(self, info):  # noqa: N802 - QGIS API
         self.messages["info"].append(info)
@@ -30,22 +38,31 @@ class RecordingFeedback(QgsProcessingFeedback):
         self.messages["error"].append(error)
         super().reportError(error, fatalError)
 
+    def setProgressText(self, text):  # noqa: N802 - QGIS API
+        self.messages["progress_text"].append(text)
+        super().setProgressText(text)
+
 
 def describe(tree_layer):
     layer = tree_layer.layer()
-    renderer = layer.renderer()
-    symbol_layers = [symbol_layer for symbol in renderer.symbols(QgsRenderContext())
-                     for symbol_layer in symbol.symbolLayers()]
-    expressions = []
-    for symbol_layer in symbol_layers:
-        properties = symbol_layer.dataDefinedProperties()
-        expressions += [properties.property(key).expressionString() for key in properties.propertyKeys()
-                        if properties.property(key).isActive()]
-    return {"name": layer.name(), "source": layer.source(), "visible": tree_layer.itemVisibilityChecked(),
-            "features": layer.featureCount(), "renderer": renderer.type(), "expressions": expressions}
+    report = {"name": layer.name(), "source": layer.source(), "visible": tree_layer.itemVisibilityChecked(),
+              "features": layer.featureCount(), "renderer": None, "ranges": []}
+    renderer = layer.renderer() if hasattr(layer, "renderer") else None
+    if renderer is not None:
+        report["renderer"] = renderer.type()
+        if renderer.type() == "graduatedSymbol":
+            report["attribute"] = renderer.classAttribute()
+            report["ranges"] = [(r.lowerValue(), r.upperValue(), r.label()) for r in renderer.ranges()]
+        symbol_layers = [symbol_layer for symbol in renderer.symbols(QgsRenderContext())
+                         for symbol_layer in symbol.symbolLayers()]
+        report["expressions"] = [symbol_layer.dataDefinedProperties().property(key).expressionString()
+                                 for symbol_layer in symbol_layers
+                                 for key in symbol_layer.dataDefinedProperties().propertyKeys()
+                                 if symbol_layer.dataDefinedProperties().property(key).isActive()]
+    return report
 
 
-def main(dem, output, tolerances, cancel):
+def main(spec):
     app = QgsApplication([], True)
     app.initQgis()
     from processing.core.Processing import Processing
@@ -61,16 +78,29 @@ def main(dem, output, tolerances, cancel):
     context = QgsProcessingContext()
     context.setProject(project)
     feedback = RecordingFeedback()
-    if cancel:
+    if spec.get("cancel"):
         feedback.cancel()
-    parameters = {"INPUT": dem, "TOLERANCES": tolerances, "OUTPUT": output}
-    results, ok = algorithm.run(parameters, context, feedback)
-    if ok:
-        handleAlgorithmResults(algorithm, context, feedback, False, parameters)
+    parameters = dict(spec["parameters"])
+    if spec.get("load"):
+        parameters["OUTPUT"] = QgsProcessingOutputLayerDefinition(parameters["OUTPUT"], project)
+    if spec.get("via") == "processing.run":
+        import processing
+        try:
+            results, ok = processing.run("aht:hierarchicaltin", parameters, context=context, feedback=feedback), True
+        except Exception as error:  # noqa: BLE001 - the report says what failed
+            results, ok = {}, False
+            feedback.messages["error"].append(str(error))
+    else:
+        results, ok = algorithm.run(parameters, context, feedback)
+        if ok:
+            handleAlgorithmResults(algorithm, context, feedback, False, parameters)
 
     report = {"ok": ok, "results": {key: value for key, value in (results or {}).items()},
-              "messages": feedback.messages,
-              "layers": [describe(node) for node in project.layerTreeRoot().findLayers()]}
+              "messages": feedback.messages, "progress": feedback.progress,
+              "layers": [describe(node) for node in project.layerTreeRoot().findLayers()],
+              "tags": algorithm.tags(), "help_url": algorithm.helpUrl(), "group": algorithm.group(),
+              "short_description": algorithm.shortDescription(),
+              "outputs": [output.name() for output in algorithm.outputDefinitions()]}
     plugin.unload()
     report["provider_after_unload"] = QgsApplication.processingRegistry().providerById("aht") is not None
     print(json.dumps(report))
@@ -83,4 +113,4 @@ def main(dem, output, tolerances, cancel):
 
 
 if __name__ == "__main__":
-    main(sys.argv[1], sys.argv[2], sys.argv[3], "--cancel" in sys.argv[4:])
+    main(json.loads(sys.argv[1]))

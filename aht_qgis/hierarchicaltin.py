@@ -29,10 +29,12 @@ from qgis.PyQt.QtCore import QCoreApplication, QUrl
 from qgis.PyQt.QtGui import QIcon
 
 from .compat import ADVANCED, DOUBLE, INTEGER
-from .core import (Cancelled, InputError, build_hierarchy, check_output_path, parse_tolerances, read_dem,
-                   write_geopackage)
+from .core import (Cancelled, InputError, OutputError, build_hierarchy, check_output_path, parse_tolerances,
+                   read_dem, write_geopackage)
+from .core.inputs import parse_caps
 from .core.styles import level_style
 from .layer_styling import style_loaded_layer
+from .signals import stop_on_sigterm
 from .resource_paths import HELP, ICON, LEVEL_STYLE, POINTS_STYLE
 
 # Share of the progress bar for each stage, about their share of the time on a whole SRTM tile.
@@ -62,6 +64,7 @@ class HierarchicalTin(QgsProcessingAlgorithm):
     SIGNIFICANCES = ("tolerance", "percent")
     CENTRES = ("edge", "usual")
     STARTS = ("grid", "rectangle")
+    ENUMS = (METHOD, SIGNIFICANCE, CENTER, START)
 
     def tr(self, text):
         return QCoreApplication.translate("HierarchicalTin", text)
@@ -127,7 +130,9 @@ class HierarchicalTin(QgsProcessingAlgorithm):
             "centre's error is at least that of the edge point (the paper's recommendation), or whenever "
             "the centre is significant by the rule above.</li>"
             "<li><b>Maximum triangles per level</b>: stops refining a level at this many triangles even if its "
-            "tolerance is not met yet (0: no cap). The log says which levels were capped.</li>"
+            "tolerance is not met yet: one number for every level, or one per level such as 800,1500,2500 "
+            "(0: no cap). A capped level is never worse than the level above; the log says by how much "
+            "each capped level missed its tolerance.</li>"
             "<li><b>Start</b>: the triangulation level 1 is refined from: a grid of cells, each split in two "
             "(the default), or the DEM's rectangle split in two (the paper's start). <b>Grid cell size</b>: "
             "the cells' side in posts of the DEM's wider spacing (0: the smallest size of which at most a "
@@ -196,9 +201,9 @@ class HierarchicalTin(QgsProcessingAlgorithm):
                 options=[self.tr("Only when the centre's error is at least the edge point's (the paper's advice)"),
                          self.tr("Whenever the centre's error is significant")],
                 defaultValue=0),
-            QgsProcessingParameterNumber(
-                self.MAX_TRIANGLES, self.tr("Maximum triangles per level (0: no cap)"), type=INTEGER,
-                defaultValue=0, minValue=0),
+            QgsProcessingParameterString(
+                self.MAX_TRIANGLES, self.tr("Maximum triangles per level: one for all, or one per level "
+                                            "(0: no cap)"), defaultValue="0"),
             QgsProcessingParameterEnum(
                 self.START, self.tr("Start"),
                 options=[self.tr("Grid of cells"), self.tr("Rectangle split in two (the paper)")],
@@ -264,8 +269,11 @@ class HierarchicalTin(QgsProcessingAlgorithm):
                 return str(error)
         elif name == self.PERCENT:
             return self.percent_error(value)
-        elif name == self.MAX_TRIANGLES:
-            return self.max_triangles_error(value)
+        elif name in self.ENUMS:
+            options = self.parameterDefinition(name).options()
+            listed = "; ".join(f"{i}: {option}" for i, option in enumerate(options))
+            return self.tr("{}: expected one of {} ({}), got {}").format(
+                name, ", ".join(map(str, range(len(options)))), listed, value)
         return None
 
     @staticmethod
@@ -281,9 +289,6 @@ class HierarchicalTin(QgsProcessingAlgorithm):
 
     def percent_error(self, shown):
         return self.tr("PERCENT must be greater than 0 and at most 100 (got {}).").format(shown)
-
-    def max_triangles_error(self, shown):
-        return self.tr("MAX_TRIANGLES must be 0 (no cap) or a positive number of triangles (got {}).").format(shown)
 
     def processAlgorithm(self, parameters, context, feedback):  # noqa: N802 - QGIS API
         # Everything cheap is checked before the DEM is read.
@@ -312,13 +317,13 @@ class HierarchicalTin(QgsProcessingAlgorithm):
         if not 0.0 < percent <= 100.0:
             raise QgsProcessingException(self.percent_error(f"{percent:g}"))
 
-        max_triangles = self.parameterAsInt(parameters, self.MAX_TRIANGLES, context)
-        if max_triangles < 0:
-            raise QgsProcessingException(self.max_triangles_error(max_triangles))
-
+        caps = parameters.get(self.MAX_TRIANGLES)
+        if not isinstance(caps, (int, float, list, tuple)):  # processing.run() may pass numbers
+            caps = self.parameterAsString(parameters, self.MAX_TRIANGLES, context)
         output = self.parameterAsFileOutput(parameters, self.OUTPUT, context)
         try:
-            check_output_path(output)  # now, rather than after minutes of triangulation
+            max_triangles = parse_caps(caps, len(tolerances))
+            check_output_path(output, inputs=[dataset])  # now, rather than after minutes of triangulation
         except InputError as error:
             raise QgsProcessingException(str(error)) from None
 
@@ -332,6 +337,7 @@ class HierarchicalTin(QgsProcessingAlgorithm):
         centre = self.CENTRES[self.parameterAsEnum(parameters, self.CENTER, context)]
 
         try:
+            stop_on_sigterm(feedback)
             feedback.setProgressText(self.tr("Reading the DEM"))
             dem = read_dem(dataset, band=band)
             for warning in dem.warnings:
@@ -353,11 +359,13 @@ class HierarchicalTin(QgsProcessingAlgorithm):
             write_geopackage(
                 output, hierarchy, dem, progress=self.progress_between(feedback, BUILD_END, 100.0),
                 is_cancelled=feedback.isCanceled, log=feedback.pushDebugInfo)
-        except InputError as error:
+        except (InputError, OutputError) as error:
             raise QgsProcessingException(str(error)) from None
         except Cancelled:
             # The core writes atomically, so a cancelled run leaves no partial GeoPackage to return.
             raise QgsProcessingException(self.tr("Cancelled: nothing was written.")) from None
+        finally:
+            stop_on_sigterm(None)
 
         project = self.destination_project(parameters)
         if project is not None:
@@ -425,7 +433,8 @@ class HierarchicalTin(QgsProcessingAlgorithm):
             if level.met:
                 outcome = self.tr("tolerance met")
             else:
-                outcome = self.tr("capped at {} triangles before the tolerance held").format(max_triangles)
+                outcome = self.tr("capped at {} triangles: the tolerance is missed by {:.2f} m").format(
+                    max_triangles[number - 1], level.error - level.tolerance)
             feedback.pushInfo(self.tr(
                 "Level {}: tolerance {:g} m, {} triangles, largest error {:.2f} m, RMSE {:.2f} m, {}").format(
                 number, level.tolerance, level.n_triangles, level.error, level.rmse, outcome))

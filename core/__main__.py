@@ -8,7 +8,7 @@ import time
 from .dem import read_dem
 from .errors import Cancelled, InputError
 from .geopackage import check_output_path, write_geopackage
-from .inputs import parse_tolerances
+from .inputs import parse_caps, parse_tolerances
 from .triangulate import build_hierarchy
 
 
@@ -30,7 +30,9 @@ def main(argv=None):
     parser.add_argument("--centre", choices=("edge", "usual"), default="edge",
                         help="a centre joins an edge split only if at least as significant as the edge "
                              "point (edge), or by the usual rule (usual)")
-    parser.add_argument("--max-triangles", type=int, default=0, help="cap per level (default 0: no cap)")
+    parser.add_argument("--max-triangles", default="0",
+                        help="cap on the triangles of a level: one number for all, or one per level "
+                             "(e.g. 300,1000,3000); 0: no cap (default)")
     parser.add_argument("--start", choices=("grid", "rectangle"), default="grid",
                         help="start from a grid of cells (default) or from the rectangle split in two (the paper)")
     parser.add_argument("--cell", type=int, default=0,
@@ -52,7 +54,7 @@ def main(argv=None):
     show = _Progress(enabled=not args.quiet and sys.stderr.isatty())
     try:
         tolerances = parse_tolerances(args.tolerances)
-        check_output_path(args.output)
+        check_output_path(args.output, inputs=[args.dem])
         dem = read_dem(args.dem, band=args.band)
         for warning in dem.warnings:
             print(f"warning: {warning}", file=sys.stderr)
@@ -77,25 +79,29 @@ def main(argv=None):
     except (Cancelled, KeyboardInterrupt):
         show.done()
         print("cancelled: nothing was written", file=sys.stderr)
-        return 130
+        return 128 + int(cancel.signal)
     except Exception as e:  # a bug: say so in one line; nothing was written either
         show.done()
         print(f"error: unexpected {type(e).__name__}: {e} (a bug in aht: please report it with the command line)",
               file=sys.stderr)
         return 1
+    caps = parse_caps(args.max_triangles, len(h.levels))
     for k, level in enumerate(h.levels, 1):
         print(f"level {k}: tolerance {level.tolerance:g}, {level.n_triangles} triangles, "
               f"{level.n_points} points, error reached {level.error:.6g}, rmse {level.rmse:.4g}"
-              + ("" if level.met else " (stopped by --max-triangles: tolerance not met)"))
+              + ("" if level.met else f"; capped at {caps[k - 1]} triangles: the tolerance {level.tolerance:g} "
+                                      f"is missed by {level.error - level.tolerance:.4g}"))
     print(f"wrote {args.output}")
     return 0
 
 
 class _CtrlC:
-    """The first Ctrl-C asks the work to stop cleanly (is_cancelled); a second one interrupts."""
+    """The first Ctrl-C or SIGTERM asks the work to stop cleanly (is_cancelled): nothing is written,
+    nothing is left behind. A second Ctrl-C interrupts."""
 
     def __init__(self):
         self.requested = False
+        self.signal = signal.SIGINT
 
     def __call__(self):
         return self.requested
@@ -104,13 +110,14 @@ class _CtrlC:
         def handler(signum, frame):
             if self.requested:
                 raise KeyboardInterrupt
-            self.requested = True
+            self.requested, self.signal = True, signum
             print("\ncancelling...", file=sys.stderr)
-        self.previous = signal.signal(signal.SIGINT, handler)
+        self.previous = {number: signal.signal(number, handler) for number in (signal.SIGINT, signal.SIGTERM)}
         return self
 
     def __exit__(self, *exc):
-        signal.signal(signal.SIGINT, self.previous)
+        for number, previous in self.previous.items():
+            signal.signal(number, previous)
 
 
 class _Progress:

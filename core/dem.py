@@ -14,7 +14,7 @@ import numpy as np
 from osgeo import gdal, osr
 
 from .errors import InputError
-from .inputs import check_heights, check_memory
+from .inputs import check_heights, check_memory, check_spacing
 
 _FEET = {"ft", "foot", "feet", "us-ft", "us survey foot", "ftus"}
 
@@ -83,6 +83,9 @@ def read_dem(path, band=1):
         gt = (0.0, 1.0, 0.0, 0.0, 0.0, -1.0)
         warnings.append("no georeferencing: posts are placed 1 map unit apart")
     gt = tuple(float(v) for v in gt)
+    if not all(map(math.isfinite, gt)):
+        raise InputError(f"{name}: the geotransform is not finite ({', '.join(f'{v:g}' for v in gt)}): "
+                         "expected six finite numbers; assign a correct one (gdal_translate -a_ullr or -a_gt)")
     if gt[2] != 0 or gt[4] != 0:
         raise InputError(f"{name} has a rotated geotransform (terms {gt[2]:g}, {gt[4]:g}): expected a "
                          "north-up grid; warp it first (gdalwarp, or QGIS Raster > Projections > Warp)")
@@ -95,6 +98,8 @@ def read_dem(path, band=1):
                          "the file may be truncated or damaged")
     nodata = rb.GetNoDataValue()
     valid = _not_nodata(raw, nodata)
+    if nodata is None:
+        warnings += _undeclared_voids(raw, name, band)
     if not rb.GetMaskFlags() & (gdal.GMF_ALL_VALID | gdal.GMF_NODATA):
         # An explicit mask band or alpha channel: GDAL already knows which posts are void.
         mask, _ = _quietly(rb.GetMaskBand().ReadAsArray)
@@ -146,6 +151,7 @@ def read_dem(path, band=1):
     else:
         metres = srs.GetLinearUnits() or 1.0
         spacing = (gt[1] * metres, -gt[5] * metres)
+    check_spacing(*spacing, name)
     if (rb.GetUnitType() or "").strip().lower() in _FEET:
         warnings.append("heights are in feet: tolerances and errors are in feet too")
 
@@ -179,6 +185,26 @@ def _not_nodata(raw, nodata):
         return raw != raw.dtype.type(int(nodata))
     # A Float32 band holds float32(nodata), which need not equal the double GDAL reports.
     return raw != raw.dtype.type(nodata)
+
+
+# Values that files commonly use for voids without declaring them: SRTM's and DTED's, ESRI's...
+# (±inf, 1e30 and float32's largest are refused as heights outright: inputs.check_heights).
+_USUAL_VOIDS = (-32768, -32767, -9999, -99999)
+
+
+def _undeclared_voids(raw, name, band):
+    """A warning for each usual void value the band holds although it declares no nodata."""
+    said = []
+    for value in _USUAL_VOIDS:
+        if raw.dtype.kind in "iu" and not np.iinfo(raw.dtype).min <= value <= np.iinfo(raw.dtype).max:
+            continue
+        count = int(np.count_nonzero(raw == raw.dtype.type(value)))
+        if count:
+            said.append(f"{name}: band {band} holds {value:g} at {count} post{'s' if count > 1 else ''} and "
+                        "declares no nodata value, so they are taken as heights; if they are voids, declare "
+                        f"it (gdal_translate -a_nodata {value:g} IN OUT.tif; in QGIS: Raster > Conversion > "
+                        "Translate, 'Assign a specified nodata value') and run on the new file")
+    return said
 
 
 def _geographic_spacing(srs, gt, rows, cols, name):

@@ -8,3 +8,8 @@ class InputError(ValueError):
 
 class Cancelled(Exception):
     """The caller's is_cancelled() answered True; nothing was written."""
+
+
+class OutputError(OSError):
+    """The output cannot be written (a full disk, a vanished folder); the message says why and what
+    to do. Nothing was written and an existing file was kept."""

@@ -7,9 +7,9 @@ from geometry blobs built by numpy (every triangle has the same byte layout),
 and each R*tree is packed in bulk instead of row by row. About 14x faster than
 feeding OGR one feature at a time (bench/bench_writer.py, N44W072).
 
-The file is written under a temporary name beside the target and moved onto
-it only when complete, so a failure or a cancel never leaves a partial file
-and never damages an existing one.
+The file is written under a hidden part name beside the target and moved onto
+it only when complete (safe_output.py), so a failure, a cancel or a full disk
+never leaves a partial file and never damages an existing one.
 """
 import configparser
 import datetime
@@ -17,13 +17,13 @@ import fnmatch
 import json
 import os
 import sqlite3
-import tempfile
 
 import numpy as np
 from osgeo import gdal, ogr, osr
 
 from .errors import Cancelled, InputError
 from .hierarchy import SPLIT_NAMES, Hierarchy, Level
+from .safe_output import check_output_path, written_atomically
 from .styles import level_style
 
 CHUNK = 50_000  # rows per executemany(): bounds memory, and how often is_cancelled() is asked
@@ -77,32 +77,11 @@ def write_geopackage(path, hierarchy, dem, *, progress=None, is_cancelled=None, 
     check_output_path(target)
     _check_hierarchy(hierarchy, dem)
     styles = _default_styles() if styles is None else dict(styles)
-    folder, base = os.path.split(target)
-    try:
-        fd, tmp = tempfile.mkstemp(prefix="." + os.path.splitext(base)[0] + ".", suffix=".part.gpkg", dir=folder)
-    except OSError as e:
-        raise InputError(f"cannot write in the folder {folder} ({e.strerror}): choose another folder") from None
-    os.close(fd)
-    try:
-        os.remove(tmp)  # GDAL creates the file itself; the name stays ours in this folder
-        if os.path.exists(target):
-            log(f"overwriting {target}")
+    with written_atomically(target, log) as part:
         if is_cancelled():
             raise Cancelled()
-        _Writer(tmp, hierarchy, dem, styles, progress, is_cancelled).run()
-        try:
-            os.replace(tmp, target)
-        except PermissionError as e:
-            raise InputError(f"cannot replace {target} ({e.strerror}): it may be open in another program; "
-                             "close it there or choose another file name") from None
-        progress(1.0)
-    except BaseException:
-        for name in (tmp, tmp + "-journal", tmp + "-wal", tmp + "-shm"):
-            try:
-                os.remove(name)
-            except OSError:
-                pass
-        raise
+        _Writer(part, hierarchy, dem, styles, progress, is_cancelled).run()
+    progress(1.0)
 
 
 def read_geopackage(path):
@@ -131,30 +110,6 @@ def plugin_version():
         return parser.get("general", "version", fallback="0").strip() or "0"
     except (configparser.Error, OSError, UnicodeError):
         return "0"
-
-
-def check_output_path(path):
-    """Raise InputError if write_geopackage() could not write `path`: call it before long work."""
-    target = os.path.abspath(os.fspath(path))
-    folder, base = os.path.split(target)
-    if os.path.isdir(target):
-        raise InputError(f"{target} is a folder: expected the path of a .gpkg file")
-    if not base.lower().endswith(".gpkg"):
-        raise InputError(f"{base}: expected a file name ending in .gpkg")
-    if not os.path.isdir(folder):
-        raise InputError(f"the folder {folder} does not exist: create it or choose another")
-    if not os.access(folder, os.W_OK):
-        raise InputError(f"cannot write in the folder {folder}: choose another folder")
-    # os.access() says yes to root everywhere, /proc and /sys included: create a file to be sure.
-    try:
-        fd, probe = tempfile.mkstemp(prefix=".aht-probe.", dir=folder)
-    except OSError as e:
-        raise InputError(f"cannot write in the folder {folder} ({e.strerror}): choose another folder") from None
-    os.close(fd)
-    try:
-        os.remove(probe)
-    except OSError:
-        pass
 
 
 def _check_hierarchy(h, dem):
@@ -211,6 +166,15 @@ class _Writer:
         self.z = np.asarray(hierarchy.point_z, np.float64)
 
     def run(self):
+        # Failures are raised with GDAL's message; printing each of them too (on a full disk, twenty
+        # lines) would only bury the one line that says what happened.
+        gdal.PushErrorHandler("CPLQuietErrorHandler")
+        try:
+            self._write()
+        finally:
+            gdal.PopErrorHandler()
+
+    def _write(self):
         self._create_schema()
         con = sqlite3.connect(self.tmp, isolation_level=None)
         try:

@@ -10,6 +10,7 @@ from .errors import InputError
 from .raster_stats import orient
 
 MAX_LEVELS = 16
+MIN_SPACING, MAX_SPACING = 1e-6, 1e9
 # No terrain on Earth comes near this; a value beyond it is a fill value nobody declared.
 MAX_ABS_HEIGHT = 1e6
 
@@ -49,6 +50,42 @@ def parse_tolerances(text):
     if len(values) > MAX_LEVELS:
         raise InputError(f"tolerances: at most {MAX_LEVELS} levels, got {len(values)}")
     return tuple(values)
+
+
+MAX_CAP = 2 ** 31 - 1  # triangles: what a GeoPackage integer id of one level can count
+
+
+def parse_caps(value, n_levels):
+    """max_triangles: 0 (no cap), one whole number for every level, or one per level, as numbers or
+    text ('300, 1000, 3000') -> a tuple of n_levels whole numbers (0: that level has no cap)."""
+    if isinstance(value, str):
+        items = [item for item in re.split(r"[,;\s]+", value.strip()) if item]
+    elif isinstance(value, (list, tuple, np.ndarray)):
+        items = list(value)
+    else:
+        items = [value]
+    caps = []
+    for item in items:
+        try:
+            number = float(item) if isinstance(item, str) else item
+            whole = not isinstance(number, (bool, np.bool_)) and float(number).is_integer()
+        except (TypeError, ValueError, OverflowError):
+            whole = False
+        if not whole or not 0 <= number <= MAX_CAP:
+            raise InputError(f"max_triangles: expected whole numbers from 0 (no cap) to {MAX_CAP}, got {item!r}")
+        caps.append(int(number))
+    if not caps:
+        return (0,) * n_levels
+    if len(caps) == 1:
+        return tuple(caps) * n_levels
+    if len(caps) != n_levels:
+        raise InputError(f"max_triangles: expected one cap for every level or one per level ({n_levels}), "
+                         f"got {len(caps)}: {', '.join(map(str, caps))}")
+    limited = [cap for cap in caps if cap]
+    if any(b < a for a, b in zip(limited, limited[1:])):
+        raise InputError(f"max_triangles: expected caps that do not decrease from level to level (a level holds "
+                         f"at least the triangles of the level above), got {', '.join(map(str, caps))}")
+    return tuple(caps)
 
 
 # Peak memory per DEM post of a whole run (read, levels, output arrays), measured down to 5 m:
@@ -122,7 +159,15 @@ def checked_grid(z, valid, spacing):
         raise InputError(f"spacing: expected two numbers (x, y), got {spacing!r}") from None
     if not (np.isfinite(sx) and np.isfinite(sy) and sx > 0 and sy > 0):
         raise InputError(f"spacing: expected two positive numbers, got ({sx:g}, {sy:g})")
+    check_spacing(sx, sy, "spacing")
     return z, ok, (sx, sy)
+
+
+def check_spacing(sx, sy, where):
+    """Post spacings the engine's squared ground distances neither under- nor overflow."""
+    if not (MIN_SPACING <= sx <= MAX_SPACING and MIN_SPACING <= sy <= MAX_SPACING):
+        raise InputError(f"{where}: expected post spacings from {MIN_SPACING:g} to {MAX_SPACING:g} ground units "
+                         f"(metres), got ({sx:g}, {sy:g}): the geotransform's pixel size is probably wrong")
 
 
 def initial_triangulation(grid, initial):

@@ -169,6 +169,20 @@ class Mesh:
         own = border | (R < R1) | ((R == R1) & (C < C1))
         return triangle_stats(self.grid, R, C, Z, exact, own, self.is_cancelled, full)
 
+    def error(self):
+        """The largest error of the current triangulation."""
+        return float(row_max(self.err[self.live]).max(initial=0.0))
+
+    def checkpoint(self):
+        n = self.n_tri
+        return {"n_tri": n, "n_points": self.n_points, "live": self.live.copy(),
+                "fields": {name: getattr(self, name)[:n].copy() for name, *_ in self._fields()}}
+
+    def restore(self, state):
+        for name, values in state["fields"].items():
+            getattr(self, name)[:state["n_tri"]] = values
+        self.n_tri, self.n_points, self.live = state["n_tri"], state["n_points"], state["live"]
+
     def twice_area(self, ids):
         V = self.V[ids]
         R, C = self.pr[V], self.pc[V]
@@ -184,8 +198,14 @@ class Mesh:
         failing0 = None
         done = 0.0
         met = True
+        # Under a cap the level may stop anywhere on the way, and a split can raise the error nearby:
+        # the last state no worse than the level above is kept to fall back on.
+        above = self.error() if cap else None
+        kept = None
         while True:
             self.check_cancel()
+            if cap and self.error() <= above:
+                kept = (self.checkpoint(), passes, created)
             candidates = self.failing(candidates, tol)
             area = int(self.twice_area(candidates).sum())
             failing0 = failing0 or max(area, 1)
@@ -208,21 +228,24 @@ class Mesh:
             state = self.region_errors(candidates)
             plan = self.plan(candidates, state, tol, allowed)
             self.check_cancel()
-            if cap and self.count_after(plan) > cap:
+            if cap and (not met or self.count_after(plan) > cap):
                 met = False
-                plan = self.capped_plan(candidates, state, tol, cap, allowed)
-                if plan is None:
-                    break
+                if self.error() > above:  # the passes so far raised the error: the last good state
+                    state, passes, created = kept  # takes the capped pass instead
+                    self.restore(state)
+                    candidates = self.live
+                    continue
+                made = self.capped_pass(candidates, state, tol, cap, allowed, above)
+                passes, created = passes + bool(made), created + made
+                break
             candidates, children = self.apply(candidates, plan)
             candidates = np.union1d(candidates, waiting)
             if self.flips:
-                # Under a cap the level may stop failing: then no flip may raise an error.
-                changed = flip(self, children, tol, same_parent=not self.free, keep_failing=met)
+                # Once capped the level stops while failing: then no flip may raise an error.
+                changed = flip(self, children, tol, same_parent=not self.free, keep_failing=not cap)
                 candidates = np.union1d(candidates, changed)
             passes += 1
             created += int(N_CHILDREN[plan["kind"]].sum())
-            if not met:
-                break
             if self.n_tri > len(self.live) * 3 // 2 + 4096:  # intermediate triangles pile up
                 new_id = self.compact()
                 candidates = new_id[candidates]
@@ -419,18 +442,38 @@ class Mesh:
         kind = plan["kind"]
         return len(self.live) - int((kind != NONE).sum()) + int(N_CHILDREN[kind].sum())
 
-    def capped_plan(self, ids, s, tol, cap, within=None):
-        """Split only the worst triangles (of those `within` may split), as many as keep the
-        level within `cap` (None: not one)."""
+    def capped_pass(self, ids, s, tol, cap, within, above):
+        """The last pass of a capped level: the worst triangles that fit under `cap`, and fewer of
+        them while that raises the level's error above `above`. Returns the triangles made."""
+        before = self.checkpoint()
+        most = len(ids)
+        while most:
+            plan = self.capped_plan(ids, s, tol, cap, within, most)
+            if plan is None:
+                return 0
+            _, children = self.apply(ids, plan)
+            if self.flips:
+                flip(self, children, tol, same_parent=not self.free, keep_failing=False)
+            if self.error() <= above:
+                return int(N_CHILDREN[plan["kind"]].sum())
+            self.restore(before)
+            most = plan["worst"] // 2
+        return 0
+
+    def capped_plan(self, ids, s, tol, cap, within=None, most=None):
+        """Split only the worst triangles (of those `within` may split; `most` of them at most), as
+        many as keep the level within `cap` (None: not one)."""
         order = np.argsort(-s["emax"], kind="stable")
-        lo, hi, best = 0, len(ids), None  # splitting the `lo` worst fits, the `hi` worst does not
+        # Splitting the `lo` worst fits, the `hi` worst does not.
+        lo, hi, best = 0, len(ids) if most is None else min(most + 1, len(ids)), None
         while hi - lo > 1:
             mid = (lo + hi) // 2
-            allowed = np.zeros(len(ids), bool)
-            allowed[order[:mid]] = True
+            # The `mid` worst, and those as bad: both sides of a worst edge have its error.
+            allowed = s["emax"] >= s["emax"][order[mid - 1]]
             plan = self.plan(ids, s, tol, allowed if within is None else allowed & within)
             if (plan["kind"] != NONE).any() and self.count_after(plan) <= cap:
                 lo, best = mid, plan
+                best["worst"] = mid
             else:
                 hi = mid
         return best

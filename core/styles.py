@@ -6,7 +6,8 @@ bounds written as fractions of the tolerance (0, 0.25, 0.5, 0.75, 1, above); eac
 level's style is that template with the bounds in its own height units, so the
 legend reads in heights and every level uses the same colours for the same share
 of its tolerance. Plain fills, not colours computed by an expression per feature:
-they draw several times faster.
+QGIS draws the 269 k triangles of N44W072's 10 m level in 1.6-1.8 s with them,
+3.8 s with the expression style they replace.
 """
 import xml.etree.ElementTree as ET
 

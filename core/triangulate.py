@@ -12,7 +12,7 @@ import numpy as np
 
 from . import hierarchy as H
 from .errors import InputError
-from .inputs import checked_grid, initial_triangulation, parse_tolerances
+from .inputs import checked_grid, initial_triangulation, parse_caps, parse_tolerances
 from .geometry import sliver
 from .mesh import Mesh
 from .raster_stats import Grid
@@ -36,8 +36,9 @@ def build_hierarchy(z, valid=None, spacing=(1.0, 1.0), tolerances=(10.0,), *, me
     significance: "tolerance", or "percent" of the triangle's largest error; centre:
     "edge" (with one split edge, the centre splits only if its error is at least the
     edge point's) or "usual". The paper's options 1-4 are (tolerance, edge), (percent,
-    edge), (tolerance, usual), (percent, usual). max_triangles caps each level (0: no
-    cap).
+    edge), (tolerance, usual), (percent, usual). max_triangles caps the levels: one whole
+    number for all of them or one per level (0: no cap; at least the start's triangles); a
+    capped level stops where it is, but never worse than the level above.
 
     start: "grid" (cells of `cell` posts, each split in two; cell 0 chooses the size from
     the DEM, start.py) or "rectangle" (the DEM split in two, the paper's start); initial,
@@ -63,15 +64,14 @@ def build_hierarchy(z, valid=None, spacing=(1.0, 1.0), tolerances=(10.0,), *, me
         raise InputError(f"centre: expected one of {CENTRE_RULES}, got {centre!r}")
     if start not in STARTS:
         raise InputError(f"start: expected one of {STARTS}, got {start!r}")
+    given = percent
     try:
         percent = float(percent)
     except (TypeError, ValueError):
-        raise InputError(f"percent: expected a number in (0, 100], got {percent!r}") from None
+        raise InputError(f"percent: expected a number in (0, 100], got {given!r}") from None
     if not 0 < percent <= 100:
-        raise InputError(f"percent: expected a number in (0, 100], got {percent:g}")
-    if isinstance(max_triangles, bool) or int(max_triangles) != max_triangles or max_triangles < 0:
-        raise InputError(f"max_triangles: expected a whole number >= 0 (0: no cap), got {max_triangles}")
-    max_triangles = int(max_triangles)
+        raise InputError(f"percent: expected a number in (0, 100], got {given}")
+    caps = parse_caps(max_triangles, len(tolerances))
     if isinstance(cell, bool) or not isinstance(cell, (int, np.integer)) or cell < 0 or cell == 1:
         raise InputError(f"cell: expected 0 (chosen from the DEM) or a whole number of posts >= 2, got {cell!r}")
     for name, value in (("flips", flips), ("guard", guard), ("worst_first", worst_first)):
@@ -86,7 +86,15 @@ def build_hierarchy(z, valid=None, spacing=(1.0, 1.0), tolerances=(10.0,), *, me
         # cell 0: the rectangle (asked for, or the DEM is flat at every cell size)
         cell = 0 if start == "rectangle" else int(cell) or automatic_cell(grid, tolerances[0])
         points, triangles = grid_start(grid, cell) if cell else initial_triangulation(grid, None)
-    options = {"max_triangles": max_triangles, "start": start, "cell": cell, "flips": bool(flips)}
+    start_triangles = len(triangles)
+    for cap in caps:
+        if 0 < cap < start_triangles:
+            raise InputError(
+                f"max_triangles: the start has {start_triangles} triangles (level 1 cannot have fewer): expected "
+                f"0 (no cap) or at least {start_triangles}, got {cap}" + (
+                    f"; a larger cell (cell={cell}) or start='rectangle' starts with fewer" if cell else ""))
+    options = {"max_triangles": caps[0] if len(set(caps)) == 1 else list(caps), "start": start, "cell": cell,
+               "flips": bool(flips)}
     if method == "adaptive":
         options.update(significance=significance, percent=percent, centre=centre, guard=bool(guard),
                        worst_first=bool(worst_first))
@@ -98,7 +106,7 @@ def build_hierarchy(z, valid=None, spacing=(1.0, 1.0), tolerances=(10.0,), *, me
         def level_progress(f, i=i):
             if progress is not None:
                 progress(min(1.0, (i + f) / len(tolerances)))
-        raw.append(mesh.refine(tol, max_triangles, level_progress))
+        raw.append(mesh.refine(tol, caps[i], level_progress))
         if on_level is not None:
             r = raw[-1]
             on_level(i + 1, {"tolerance": tol, "triangles": int((r["nvalid"] > 0).sum()), "met": bool(r["met"]),

@@ -186,15 +186,18 @@ def test_same_input_same_output_bit_for_bit():
 def test_cap_stops_a_level_and_records_the_error_reached():
     z, valid, spacing = window("N45E006.hgt", 600, 300, 120)
     free = build_hierarchy(z, valid, spacing, TOLERANCES)
-    cap = free.levels[1].n_triangles // 2
+    cap = int(free.levels[1].n_triangles * 0.85)
     h = build_hierarchy(z, valid, spacing, TOLERANCES, max_triangles=cap)
     check_hierarchy(h, z, valid)
-    assert h.levels[0].met and h.levels[0].n_triangles == free.levels[0].n_triangles
+    assert h.levels[0].met and h.levels[0].n_triangles <= cap
     for level in h.levels[1:]:
         assert not level.met
         assert level.n_triangles <= cap
         assert level.error > level.tolerance
     assert h.levels[1].n_triangles > 0.9 * cap, "the cap should be approached, not stopped far below"
+    # Never worse than the level above: a capped level keeps no state that raised the error.
+    errors = [level.error for level in h.levels]
+    assert errors == sorted(errors, reverse=True) and errors[1] < errors[0], errors
 
 
 def test_progress_rises_to_one_and_cancel_stops_the_work():

@@ -1,9 +1,9 @@
 # SPDX-License-Identifier: GPL-2.0-or-later
 """Random terrain cannot break the core's guarantees (hypothesis; profiles in tests/conftest.py)."""
 import numpy as np
-from hypothesis import given, strategies as st
+from hypothesis import assume, given, strategies as st
 
-from core import build_hierarchy
+from core import InputError, build_hierarchy
 from invariants import check_hierarchy
 
 KINDS = ("smooth", "noisy", "integer", "terraced", "cliff", "constant", "spikes")
@@ -84,10 +84,16 @@ def cases(draw):
 @given(cases())
 def test_random_terrain_keeps_every_guarantee(case):
     z, valid, spacing, tolerances, options = case
-    h = build_hierarchy(z, valid, spacing, tolerances, **options)
+    try:
+        h = build_hierarchy(z, valid, spacing, tolerances, **options)
+    except InputError as e:  # a cap below the start's triangle count is refused, rightly
+        assume("the start has" not in str(e))
+        raise
     check_hierarchy(h, z, valid, overlap_with_shapely=True)
     again = build_hierarchy(z, valid, spacing, tolerances, **options)
     for a, b in zip(h.levels, again.levels):
         assert a.triangles.tobytes() == b.triangles.tobytes() and a.max_error.tobytes() == b.max_error.tobytes()
     if not options["max_triangles"]:
         assert all(level.met for level in h.levels)
+    errors = [level.error for level in h.levels]
+    assert errors == sorted(errors, reverse=True), "a capped level worse than the level above"

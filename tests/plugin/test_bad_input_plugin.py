@@ -91,13 +91,43 @@ CASES = {
     "tolerances-negative": Case({"TOLERANCES": "80,-5"}, r"tolerances: expected positive heights, got '-5'",
                                 EXISTING),
     "tolerances-repeated": Case({"TOLERANCES": "80,40,40"},
-                                r"tolerances: 40 appears twice \(read as 80, 40, 40\): each level needs its own tolerance", FRESH),
+                                r"tolerances: 40 appears twice \(read as 80, 40, 40\): each level needs its own "
+                                r"tolerance", FRESH),
     "tolerances-17-levels": Case({"TOLERANCES": ",".join(str(10 * k) for k in range(17, 0, -1))},
                                  r"tolerances: at most 16 levels, got 17", EXISTING),
     # options (test_qgis_process.py runs PERCENT 0)
     "max-triangles-negative": Case({"MAX_TRIANGLES": "-5"},
-                                   r"MAX_TRIANGLES must be 0 \(no cap\) or a positive number of triangles "
-                                   r"\(got -5\)", EXISTING),
+                                   r"max_triangles: expected whole numbers from 0 \(no cap\) to 2147483647, "
+                                   r"got '-5'", EXISTING),
+    # issue 12: caps below the start, not whole, too large; bands not whole; enums out of range
+    "max-triangles-1": Case({"MAX_TRIANGLES": "1"}, r"max_triangles: the start has \d+ triangles \(level 1 "
+                                                    r"cannot have fewer\): expected 0 \(no cap\) or at least \d+, "
+                                                    r"got 1", FRESH),
+    "max-triangles-3": Case({"MAX_TRIANGLES": "3"}, r"max_triangles: the start has \d+ triangles", EXISTING),
+    "max-triangles-2.5": Case({"MAX_TRIANGLES": "2.5"}, r"max_triangles: expected whole numbers .* got '2\.5'",
+                              FRESH),
+    "max-triangles-2^32+1": Case({"MAX_TRIANGLES": "4294967297"},
+                                 r"max_triangles: expected whole numbers from 0 \(no cap\) to 2147483647, got "
+                                 r"'4294967297'", EXISTING),
+    "max-triangles-decreasing": Case({"MAX_TRIANGLES": "5000,1000"}, r"caps that do not decrease", FRESH),
+    "band-1.5": Case({"BAND": "1.5"}, r"BAND: expected a whole number such as 1, got '1\.5'", EXISTING),
+    "band-abc": Case({"BAND": "abc"}, r"BAND: expected a whole number such as 1, got 'abc'", FRESH),
+    "method-7": Case({"METHOD": "7"}, r"METHOD: expected one of 0, 1 \(0: Adaptive .*; 1: De Floriani et al\. "
+                                      r"1984\), got 7", EXISTING),
+    "significance-2": Case({"SIGNIFICANCE": "2"}, r"SIGNIFICANCE: expected one of 0, 1 \(0: Above the level "
+                                                  r"tolerance; 1: .*\), got 2", FRESH),
+    "center-5": Case({"CENTER": "5"}, r"CENTER: expected one of 0, 1 \(0: Only when .*\), got 5", EXISTING),
+    "nan-geotransform": Case({"INPUT": "{inputs}/nan_gt.tif"}, r"nan_gt\.tif: the geotransform is not finite",
+                             FRESH),
+    "pixel-1e-200": Case({"INPUT": "{inputs}/tiny_px.tif"},
+                         r"tiny_px\.tif: expected post spacings from 1e-06 to 1e\+09 ground units \(metres\), "
+                         r"got \(1e-200, 1e-200\)", EXISTING),
+    "pixel-1e154": Case({"INPUT": "{inputs}/huge_px.tif"},
+                        r"huge_px\.tif: expected post spacings from 1e-06 to 1e\+09 ground units", FRESH),
+    "name-too-long": Case({"INPUT": "{inputs}/huge.vrt", "OUTPUT": "{out}/" + "t" * 245 + ".gpkg"},
+                          r"the file name t+\.gpkg is too long \(250 characters\)", FRESH),
+    "output-under-a-file": Case({"OUTPUT": "{inputs}/dem.tif/tin.gpkg"},
+                                r"/dem\.tif is a file, not a folder: choose an output in a folder", FRESH),
     "percent-minus-5": Case({"PERCENT": "-5"}, r"PERCENT must be greater than 0 and at most 100 \(got -5\)",
                             FRESH),
     "percent-150": Case({"PERCENT": "150"}, r"PERCENT must be greater than 0 and at most 100 \(got 150\)",
@@ -133,6 +163,11 @@ def make_bad_inputs(folder):
         z = terrain.copy()
         z[3, 4] = value
         tif(folder / f"{name}.tif", z)
+    r, c = np.mgrid[0:20, 0:20]
+    for name, gt in (("nan_gt", (float("nan"), 10.0, 0.0, 4000000.0, 0.0, -10.0)),
+                     ("tiny_px", (500000.0, 1e-200, 0.0, 4000000.0, 0.0, -1e-200)),
+                     ("huge_px", (500000.0, 1e154, 0.0, 4000000.0, 0.0, -1e154))):
+        tif(folder / f"{name}.tif", 100.0 + r * c, gt=gt)
     # A million posts square in a few bytes: a VRT band without sources.
     (folder / "huge.vrt").write_text(
         '<VRTDataset rasterXSize="1000000" rasterYSize="1000000"><SRS>EPSG:32610</SRS>'

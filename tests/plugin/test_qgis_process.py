@@ -109,9 +109,9 @@ def test_the_start_flips_guard_and_order_reach_the_core(run_algorithm, tmp_path)
 
 def test_a_capped_level_is_reported(run_algorithm, tmp_path):
     output = tmp_path / "capped.gpkg"
-    done, answer = run_algorithm(INPUT=SAMPLE_DEM, TOLERANCES="40,5", MAX_TRIANGLES=200, OUTPUT=output)
+    done, answer = run_algorithm(INPUT=SAMPLE_DEM, TOLERANCES="40,5", MAX_TRIANGLES=1000, OUTPUT=output)
     assert done.returncode == 0, done.stdout + done.stderr
-    assert any("capped at 200 triangles" in line for line in answer["log"]["info"]), answer["log"]
+    assert any("capped at 1000 triangles" in line for line in answer["log"]["info"]), answer["log"]
     assert (0,) in query(output, "SELECT met FROM levels")
 
 

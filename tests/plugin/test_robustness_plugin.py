@@ -1,0 +1,160 @@
+# SPDX-License-Identifier: GPL-2.0-or-later
+"""Issue 12 through qgis_process: input = output, signals mid-write, a full disk, an immutable
+output, undeclared voids, per-level caps. The single-run refusals (odd geotransforms, long names,
+caps, bands, enums) are cases of test_bad_input_plugin.py; the command line's side is
+tests/core/test_robustness.py."""
+import json
+import os
+import shutil
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+from osgeo import gdal, osr
+
+from plugin_env import ALGORITHM, DEM_DIR, QGIS_PROCESS, SAMPLE_DEM, headless_env, query
+
+BIG_DEM = DEM_DIR / "N44W072.hgt"
+OLD = b"the previous result, which a failed run must leave alone\n" * 50
+
+
+def old_output(folder, name="tin.gpkg"):
+    target = folder / name
+    target.write_bytes(OLD)
+    return target
+
+
+def start(profile, **parameters):
+    return subprocess.Popen([QGIS_PROCESS, "--json", "run", ALGORITHM, "--",
+                             *(f"{name}={value}" for name, value in parameters.items())],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL,
+                            env=headless_env(profile))
+
+
+def part_files(folder):
+    return [name for name in os.listdir(folder) if ".part." in name]
+
+
+def wait_for_part_file(process, folder, timeout=300):
+    begin = time.monotonic()
+    while time.monotonic() - begin < timeout:
+        if part_files(folder):
+            time.sleep(0.5)
+            return
+        if process.poll() is not None:
+            pytest.fail(f"the run ended before writing: {process.communicate()}")
+        time.sleep(0.05)
+    pytest.fail("no part file appeared")
+
+
+def test_input_and_output_the_same_file_is_refused(run_algorithm, tmp_path):
+    dem = tmp_path / "dem.gpkg"
+    gdal.Translate(str(dem), str(SAMPLE_DEM), format="GPKG")
+    before = dem.read_bytes()
+    done, answer = run_algorithm(INPUT=dem, TOLERANCES="80,40", OUTPUT=dem)
+    said = done.stdout + done.stderr
+    assert done.returncode != 0 and answer is None, said
+    assert f"{dem} is the input {dem}: writing it would destroy what is being read" in said, said
+    assert "Traceback" not in said
+    assert dem.read_bytes() == before and os.listdir(tmp_path) == ["dem.gpkg"]
+
+
+@pytest.mark.skipif(not BIG_DEM.is_file(), reason="needs the shared DEM N44W072.hgt")
+def test_sigterm_during_the_write_cancels_cleanly(profile, tmp_path):
+    target = old_output(tmp_path)
+    run = start(profile, INPUT=BIG_DEM, TOLERANCES="40,20,10,5", OUTPUT=target)
+    wait_for_part_file(run, tmp_path)
+    run.send_signal(signal.SIGTERM)
+    out, err = run.communicate(timeout=120)
+    assert run.returncode != 0, out + err
+    assert "Cancelled: nothing was written" in out + err and "Traceback" not in out + err
+    assert os.listdir(tmp_path) == ["tin.gpkg"] and target.read_bytes() == OLD
+
+
+@pytest.mark.skipif(not BIG_DEM.is_file(), reason="needs the shared DEM N44W072.hgt")
+def test_after_a_sigkill_the_next_run_removes_the_stale_part_file(profile, run_algorithm, tmp_path):
+    from core.safe_output import STALE_SECONDS
+
+    target = old_output(tmp_path)
+    run = start(profile, INPUT=BIG_DEM, TOLERANCES="40,20,10,5", OUTPUT=target)
+    wait_for_part_file(run, tmp_path)
+    run.kill()
+    run.communicate(timeout=60)
+    left = part_files(tmp_path)
+    assert left and target.read_bytes() == OLD
+    stale = time.time() - STALE_SECONDS - 60
+    for name in left:
+        os.utime(tmp_path / name, (stale, stale))
+    done, answer = run_algorithm(INPUT=SAMPLE_DEM, TOLERANCES="80", OUTPUT=target)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert os.listdir(tmp_path) == ["tin.gpkg"]
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="mounting a small tmpfs needs root")
+def test_a_full_disk_says_so_in_one_line(run_algorithm, tmp_path):
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=200k", "tmpfs", str(disk)], capture_output=True)
+    if mounted.returncode:
+        pytest.skip(f"cannot mount a tmpfs here: {mounted.stderr.decode().strip()}")
+    try:
+        target = old_output(disk)
+        done, answer = run_algorithm(INPUT=SAMPLE_DEM, TOLERANCES="80,40,20,10", OUTPUT=target)
+        said = done.stdout + done.stderr
+        assert done.returncode != 0 and answer is None, said
+        assert (f"the disk is full at {disk}: free some space or choose another folder (tin.gpkg was not "
+                "written; an existing one is kept)") in said, said
+        assert "Traceback" not in said and "OperationalError" not in said, said
+        assert os.listdir(disk) == ["tin.gpkg"] and target.read_bytes() == OLD
+    finally:
+        subprocess.run(["umount", str(disk)], check=True)
+
+
+@pytest.mark.skipif(os.geteuid() != 0 or shutil.which("chattr") is None, reason="chattr +i needs root")
+def test_an_immutable_output_is_refused_before_the_work(run_algorithm, tmp_path):
+    target = old_output(tmp_path)
+    if subprocess.run(["chattr", "+i", str(target)], capture_output=True).returncode:
+        pytest.skip("this file system has no immutable flag")
+    try:
+        done, answer = run_algorithm(INPUT=SAMPLE_DEM, TOLERANCES="80,40", OUTPUT=target)
+    finally:
+        subprocess.run(["chattr", "-i", str(target)], check=True)
+    said = done.stdout + done.stderr
+    assert done.returncode != 0 and f"cannot replace {target}: it is marked immutable" in said, said
+    assert "Level 1 of 2 done" not in said, "refused after the work, not before it"
+    assert os.listdir(tmp_path) == ["tin.gpkg"] and target.read_bytes() == OLD
+
+
+def test_undeclared_srtm_voids_get_a_warning(run_algorithm, tmp_path):
+    r, c = np.mgrid[0:40, 0:40]
+    z = (300 + r + c).astype(np.int16)
+    z[5:8, 5:9] = -32768
+    path = tmp_path / "srtm_like.tif"
+    ds = gdal.GetDriverByName("GTiff").Create(str(path), 40, 40, 1, gdal.GDT_Int16)
+    ds.SetGeoTransform((500000.0, 30.0, 0.0, 4000000.0, 0.0, -30.0))
+    srs = osr.SpatialReference()
+    srs.ImportFromEPSG(32610)
+    ds.SetProjection(srs.ExportToWkt())
+    ds.GetRasterBand(1).WriteArray(z)
+    ds = None
+    done, answer = run_algorithm(INPUT=path, TOLERANCES="50", OUTPUT=tmp_path / "out.gpkg")
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert any("holds -32768 at 12 posts and declares no nodata value" in w and "gdal_translate -a_nodata -32768" in w
+               for w in answer["log"]["warning"]), answer["log"]
+
+
+def test_per_level_caps_and_a_capped_level_is_never_worse(run_algorithm, tmp_path):
+    output = tmp_path / "capped.gpkg"
+    done, answer = run_algorithm(INPUT=SAMPLE_DEM, TOLERANCES="80,40,20,10", MAX_TRIANGLES="800,1500,2500,4000",
+                                 OUTPUT=output)
+    assert done.returncode == 0, done.stdout + done.stderr
+    rows = query(output, "SELECT level, n_triangles, max_error, tolerance, met FROM levels ORDER BY level")
+    errors = [row[2] for row in rows]
+    assert errors == sorted(errors, reverse=True), rows
+    assert all(n <= cap for (_, n, _, _, _), cap in zip(rows, (800, 1500, 2500, 4000))), rows
+    assert [met for *_, met in rows][-1] == 0
+    said = answer["log"]["info"]
+    assert any("capped at 4000 triangles: the tolerance is missed by" in line for line in said), said
+    assert json.loads(query(output, "SELECT options FROM header")[0][0])["max_triangles"] == [800, 1500, 2500, 4000]

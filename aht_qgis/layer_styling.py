@@ -39,8 +39,12 @@ class StyleLoadedLayer(QgsProcessingLayerPostProcessorInterface):
 _kept_alive = []
 
 
-def style_loaded_layer(qml, visible):
-    _kept_alive[:] = [processor for processor in _kept_alive if not sip.isdeleted(processor)]
-    processor = StyleLoadedLayer(qml, visible)
+def kept_alive(processor):
+    """`processor`, kept alive until QGIS has run and deleted it."""
+    _kept_alive[:] = [kept for kept in _kept_alive if not sip.isdeleted(kept)]
     _kept_alive.append(processor)
     return processor
+
+
+def style_loaded_layer(qml, visible):
+    return kept_alive(StyleLoadedLayer(qml, visible))

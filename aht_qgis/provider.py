@@ -3,7 +3,10 @@
 from qgis.core import QgsProcessingProvider
 from qgis.PyQt.QtGui import QIcon
 
+from .exportmesh import ExportMesh
+from .extracttin import ExtractTin
 from .hierarchicaltin import HierarchicalTin
+from .sampleheights import SampleHeights
 from .resource_paths import ICON
 
 
@@ -25,4 +28,5 @@ class AhtProvider(QgsProcessingProvider):
 
     def loadAlgorithms(self):  # noqa: N802 - QGIS API
         # Fresh instances on every (re)load: QGIS owns them once added.
-        self.addAlgorithm(HierarchicalTin())
+        for algorithm in (HierarchicalTin(), ExtractTin(), SampleHeights(), ExportMesh()):
+            self.addAlgorithm(algorithm)

@@ -20,7 +20,7 @@ from osgeo import gdal
 
 from core import build_hierarchy, read_dem, write_geopackage
 
-from . import anchors, lean, paper_tables, speed
+from . import anchors, lean, paper_tables, search, speed
 from .common import DEM, WINDOWS, growth_exponent, median_time, window
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -64,6 +64,9 @@ def main(argv=None):
         against_anchors(doc, smoke, repeat, scale_path, scale_name, (z, valid, spacing), work)
     else:
         doc.add("## Beside pydelatin and pymartini", "", "Left out: they could not be installed from PyPI.", "")
+
+    say("heights at points: tree descent, STRtree, GDAL")
+    doc.search(search.heights(scale_path, SCALE_SERIES, 20_000 if smoke else 1_000_000, repeat))
 
     say("writer throughput")
     doc.writer(writer_ratio(scale_path, (80, 40, 20, 10), repeat, work))
@@ -328,6 +331,38 @@ class Document:
                  f"peak memory {b['memory']['peak_mb']:.0f} MB. "
                  f"Medians of {b['repeat']} runs. With it beside the crops, the fitted exponent is "
                  f"{g['with_large']['exponent']:.2f}.", "")
+
+    def search(self, s):
+        levels = s["levels"]
+        finest = levels[-1]
+        self.add("## Heights at points: the paper's fast spatial search", "",
+                 f"{s['dem']} ({s['shape'][0]} x {s['shape'][1]} posts), levels "
+                 f"{', '.join(map(str, s['tolerances']))} m, {fmt(s['points'])} random points over the tile, the same "
+                 "points for every method. `core.locate` (`aht:sampleheights`) finds each point in level 1 through "
+                 "a bucket grid, then among the children of the triangle holding it, level after level, and "
+                 f"walks the neighbour links where a child lies outside its parent. Medians of {s['repeat']} runs; "
+                 "the flat search and GDAL are timed once.", "",
+                 "| method | seconds | points per second | triangles examined per point |", "|---|---|---|---|")
+        for r in levels:
+            self.add(f"| descent to level {r['level']} ({r['tolerance']:g} m, {fmt(r['triangles'])} triangles) | "
+                     f"{fmt(r['seconds'], 2)} | {fmt(round(r['per_s']))} | {fmt(r['steps'], 1)} |")
+        self.add(f"| flat search of level {finest['level']}: shapely STRtree, exact test vectorised (index built in "
+                 f"{fmt(s['strtree_build_s'], 1)} s, not counted) | {fmt(s['strtree_s'], 2)} | "
+                 f"{fmt(round(s['strtree_per_s']))} | |",
+                 f"| GDAL bilinear sampling of the DEM (one RasterIO per point) | {fmt(s['gdal_s'], 2)} | "
+                 f"{fmt(round(s['gdal_per_s']))} | |", "")
+        per_level = np.diff([0.0] + [r["seconds"] for r in levels]) * 1e6 / s["points"]
+        steps = np.diff([0.0] + [r["steps"] for r in levels])
+        growth = [b["triangles"] / a["triangles"] for a, b in zip(levels, levels[1:])]
+        self.add(f"The descent and the flat search give the same triangle and height at every point: "
+                 f"{'yes' if s['strtree_agrees'] else 'NO'}. The descent to the finest level answers "
+                 f"{finest['per_s'] / s['strtree_per_s']:.1f} times as many points per second as the flat search "
+                 f"(not counting the flat index's build) and {finest['per_s'] / s['gdal_per_s']:.1f} times as many "
+                 "as GDAL's bilinear sampling of the grid. Its cost grows with the number of levels, not with "
+                 f"the triangles: each level adds {min(steps[1:]):.1f}-{max(steps[1:]):.1f} triangles "
+                 f"examined per point and {min(per_level[1:]):.2f}-{max(per_level[1:]):.2f} s per million "
+                 f"points, while each level holds {min(growth):.1f}-{max(growth):.1f} times the triangles of the "
+                 "one above: the paper's cost, \"the number of levels and the number of child nodes\".", "")
 
     def writer(self, w):
         self.add("## Writing the GeoPackage", "",

@@ -1,10 +1,13 @@
 # SPDX-License-Identifier: GPL-2.0-or-later
-"""Command line: python3 -m core DEM OUT.gpkg --tolerances 80,40,20,10"""
+"""Command line: python3 -m core DEM OUT.gpkg --tolerances 80,40,20,10
+
+and the uses of a hierarchy: python3 -m core extract | sample | export HIERARCHY ... (commands.py)"""
 import argparse
 import signal
 import sys
 import time
 
+from .commands import COMMANDS, run
 from .dem import read_dem
 from .errors import Cancelled, InputError
 from .geopackage import check_output_path, write_geopackage
@@ -13,10 +16,14 @@ from .triangulate import build_hierarchy
 
 
 def main(argv=None):
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] in COMMANDS:
+        return _command(argv)
     parser = argparse.ArgumentParser(
         prog="python3 -m core",
         description="Triangulate a DEM into a hierarchy of TINs, one level per tolerance, "
-                    "written as one GeoPackage (Scarlatos & Pavlidis).")
+                    "written as one GeoPackage (Scarlatos & Pavlidis).",
+        epilog="Using a hierarchy: python3 -m core extract|sample|export --help")
     parser.add_argument("dem", help="a raster GDAL reads: GeoTIFF, DTED, SRTM .hgt, USGS .dem, ASCII grid, VRT...")
     parser.add_argument("output", help="the GeoPackage to write (.gpkg); an existing file is replaced")
     parser.add_argument("--tolerances", required=True,
@@ -92,6 +99,26 @@ def main(argv=None):
               + ("" if level.met else f"; capped at {caps[k - 1]} triangles: the tolerance {level.tolerance:g} "
                                       f"is missed by {level.error - level.tolerance:.4g}"))
     print(f"wrote {args.output}")
+    return 0
+
+
+def _command(argv):
+    try:
+        lines = run(argv)
+    except InputError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("cancelled: nothing was written", file=sys.stderr)
+        return 130
+    except Exception as e:  # a bug: say so in one line; nothing was written either
+        print(f"error: unexpected {type(e).__name__}: {e} (a bug in aht: please report it with the command line)",
+              file=sys.stderr)
+        return 1
+    print("\n".join(lines))
     return 0
 
 

@@ -194,6 +194,8 @@ class _Writer:
             for k, level in enumerate(self.h.levels):
                 self._insert(con, self.layers[k], _LEVEL_FIELDS, self._level_rows(k, level, srs_id[k]),
                              int(self.offsets[k]) + 1, level.n_triangles)
+                # "The children of triangle t" is then an indexed query (the paper keeps child pointers).
+                con.execute(f'CREATE INDEX "{self.layers[k]}_parent_id" ON "{self.layers[k]}" (parent_id)')
             self._insert(con, "points", _POINT_FIELDS, self._point_rows(srs_id[-1]), 1, self.h.n_points)
         finally:
             con.close()
@@ -444,6 +446,19 @@ def _str_order(cx, cy, per_node):
     return np.lexsort((cy, slab))
 
 
+_WKB_TRIANGLE = np.dtype([("order", "u1"), ("type", "<u4"), ("rings", "<u4"), ("count", "<u4"), ("xyz", "<f8", (4, 3))])
+
+
+def triangle_wkb(x, y, z):
+    """ISO WKB POLYGON Z of triangles from (n, 3) vertex coordinates, one bytes object each."""
+    record = np.zeros(len(x), _WKB_TRIANGLE)
+    record["order"], record["type"], record["rings"], record["count"] = 1, _WKB_POLYGON_Z, 1, 4
+    xyz = record["xyz"]
+    xyz[:, :3, 0], xyz[:, :3, 1], xyz[:, :3, 2] = x, y, z
+    xyz[:, 3] = xyz[:, 0]  # the ring is closed
+    return _split(record)
+
+
 def _triangle_blobs(x, y, z, box, srs_id):
     """GeoPackage blobs of POLYGON Z triangles from (n, 3) vertex coordinates and their boxes."""
     record = np.zeros(len(x), _TRIANGLE)
@@ -574,7 +589,7 @@ def _read(con):
             passes=0, created=0))
         previous_ids = ids
     return Hierarchy(shape=(rows, cols), spacing=(sx, sy), point_row=points[:, 1].astype(np.int32),
-                     point_col=points[:, 2].astype(np.int32), point_z=_point_z(blobs),
+                     point_col=points[:, 2].astype(np.int32), point_z=point_xyz(blobs)[:, 2].copy(),
                      point_level=points[:, 3].astype(np.int16), point_filled=points[:, 4].astype(bool),
                      levels=tuple(levels), method=method, options=json.loads(options or "{}"))
 
@@ -592,16 +607,15 @@ def _index_of(ids, level_ids):
     return np.where(found, at, -1).astype(np.int32)
 
 
-def _point_z(blobs):
-    """z of GeoPackage POINT Z blobs, whatever their envelope and byte order."""
-    offsets = [8 + (0, 32, 48, 48, 64)[(b[3] >> 1) & 7] for b in blobs[:1]]
+def point_xyz(blobs):
+    """(n, 3) x, y, z of GeoPackage POINT Z blobs, whatever their envelope and byte order."""
     if blobs and all(len(b) == len(blobs[0]) and b[3] == blobs[0][3] for b in blobs):
-        at = offsets[0]  # one layout, as written: read every z at once
+        at = 8 + (0, 32, 48, 48, 64)[(blobs[0][3] >> 1) & 7]  # one layout, as written: read them all at once
         order = "<" if blobs[0][at] == 1 else ">"
-        return np.frombuffer(b"".join(blobs), np.uint8).reshape(len(blobs), -1)[:, at + 21:at + 29] \
-            .copy().view(order + "f8")[:, 0].astype(np.float64)
-    z = np.empty(len(blobs))
+        return np.frombuffer(b"".join(blobs), np.uint8).reshape(len(blobs), -1)[:, at + 5:at + 29] \
+            .copy().view(order + "f8").astype(np.float64)
+    xyz = np.empty((len(blobs), 3))
     for i, blob in enumerate(blobs):
         at = 8 + (0, 32, 48, 48, 64)[(blob[3] >> 1) & 7]
-        z[i] = np.frombuffer(blob, ("<" if blob[at] == 1 else ">") + "f8", 1, at + 21)[0]
-    return z
+        xyz[i] = np.frombuffer(blob, ("<" if blob[at] == 1 else ">") + "f8", 3, at + 5)
+    return xyz

@@ -152,6 +152,15 @@ def _posts_of(R, C, chunk=1 << 21):
         start = stop
 
 
+def _surface(Zv, w0, w1, w2):
+    """The TIN's height at posts of barycentric weights w (as the engine sums them); flat triangles exactly."""
+    d = w0 + w1 + w2
+    surface = ((w1 / d) * Zv[:, 0] + (w2 / d) * Zv[:, 1]) + (w0 / d) * Zv[:, 2]
+    flat = (Zv[:, 0] == Zv[:, 1]) & (Zv[:, 1] == Zv[:, 2])
+    surface[flat] = Zv[:, 0][flat]
+    return surface
+
+
 def check_errors(level, R, C, Zv, z, ok, spacing, where):
     """Every valid post lies in a triangle and is within the tolerance (when met); each
     triangle's max_error is its largest error; nothing strictly inside two triangles."""
@@ -161,10 +170,7 @@ def check_errors(level, R, C, Zv, z, ok, spacing, where):
     tri_max = np.zeros(len(R))
     sq = np.zeros(rows * cols)
     for t, r, c, w0, w1, w2 in _posts_of(R, C):
-        d = w0 + w1 + w2
-        surface = ((w1 / d) * Zv[t, 0] + (w2 / d) * Zv[t, 1]) + (w0 / d) * Zv[t, 2]
-        flat = (Zv[t, 0] == Zv[t, 1]) & (Zv[t, 1] == Zv[t, 2])
-        surface[flat] = Zv[t, 0][flat]
+        surface = _surface(Zv[t], w0, w1, w2)
         post = r * cols + c
         good = ok.ravel()[post]
         err = np.where(good, np.abs(z.ravel()[post] - surface), 0.0)
@@ -230,3 +236,52 @@ def check_parents(h, upper, level, where):
         d = np.where(inside, 0.0, best)
         worst = max(worst, d.max(initial=0))
     assert worst <= near, f"{where}: a child vertex lies {worst:.3f} outside its parent (> one spacing {near})"
+
+
+def check_tin(point_row, point_col, point_z, triangles, z, valid, tolerance, where="tin"):
+    """A TIN cut from the hierarchy (any mix of levels): a triangulation of the valid posts with no
+    gap, no overlap, no T-junction and every edge shared the right way round, and every valid post
+    within `tolerance` of it (a number, or a (rows, cols) array of the tolerance at each post)."""
+    z = np.asarray(z, np.float64)
+    ok = np.asarray(valid, bool) & ~np.isnan(z)
+    rows, cols = z.shape
+    T = np.asarray(triangles, np.int64)
+    R, C = point_row[T].astype(np.int64), point_col[T].astype(np.int64)
+    area2 = orient(R[:, 0], C[:, 0], R[:, 1], C[:, 1], R[:, 2], C[:, 2])
+    assert (area2 > 0).all(), f"{where}: {int((area2 <= 0).sum())} degenerate or clockwise triangles"
+    # Edges: each directed edge once, each undirected edge at most twice.
+    u, v = T, np.roll(T, -1, axis=1)
+    directed = (u * (T.max() + 1) + v).ravel()
+    assert len(np.unique(directed)) == len(directed), f"{where}: two triangles run an edge the same way"
+    undirected = (np.minimum(u, v) * (T.max() + 1) + np.maximum(u, v)).ravel()
+    _, uses = np.unique(undirected, return_counts=True)
+    assert uses.max() <= 2, f"{where}: an edge shared by {uses.max()} triangles"
+    # No vertex of the TIN strictly inside one of its edges.
+    used = np.unique(T)
+    renumber = np.full(int(T.max()) + 1, -1, np.int64)
+    renumber[used] = np.arange(len(used))
+    fake = type("L", (), {"triangles": renumber[T], "n_points": len(used)})()
+    holder = type("H", (), {"point_row": point_row[used], "point_col": point_col[used], "shape": z.shape})()
+    check_no_t_junction(holder, fake, where)
+    tolerance = np.broadcast_to(np.asarray(tolerance, np.float64), z.shape).ravel()
+    covered = np.zeros(rows * cols, bool)
+    strict = np.zeros(rows * cols, np.int64)
+    Zv = point_z[T]
+    worst = 0.0
+    for t, r, c, w0, w1, w2 in _posts_of(R, C):
+        surface = _surface(Zv[t], w0, w1, w2)
+        post = r * cols + c
+        good = ok.ravel()[post]
+        error = np.abs(z.ravel()[post] - surface)
+        over = good & (error > tolerance[post])
+        assert not over.any(), (f"{where}: post {r[over][0]}, {c[over][0]} is {error[over][0]:.3f} from the TIN, "
+                                f"above its tolerance {tolerance[post][over][0]:g}")
+        worst = max(worst, float(error[good].max(initial=0.0)))
+        covered[post] = True
+        np.add.at(strict, post[(w0 > 0) & (w1 > 0) & (w2 > 0)], 1)
+    missing = np.flatnonzero(ok.ravel() & ~covered)
+    assert not len(missing), (f"{where}: {len(missing)} valid posts in no triangle (a gap), e.g. "
+                              f"row {missing[0] // cols}, col {missing[0] % cols}")
+    twice = np.flatnonzero(strict > 1)
+    assert not len(twice), f"{where}: post {twice[0] // cols}, {twice[0] % cols} inside two triangles (overlap)"
+    return worst

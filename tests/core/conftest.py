@@ -99,3 +99,34 @@ def helens_crop(tmp_path_factory):
 def make():
     """The builders above, for tests: make.grid(), make.two_triangles(), make.dem(z)."""
     return types.SimpleNamespace(grid=grid_hierarchy, two_triangles=two_triangles, dem=wgs84_dem)
+
+
+# (file, row, col, rows, cols): relief, a lake with voids beside it, a skewed nodata edge in a projected CRS.
+CROPS = {
+    "alps": ("N45E006.hgt", 300, 300, 260, 300),
+    "titicaca": ("S17W069.hgt", 360, 200, 200, 200),
+    "helens": ("SainteHelens.dem", 0, 0, 200, 180),
+}
+CROP_TOLERANCES = (80, 40, 20, 10)
+
+
+@pytest.fixture(scope="session")
+def stored(tmp_path_factory):
+    """stored(name) -> (Dem of a crop of a real DEM, Stored of its hierarchy read back from a GeoPackage)."""
+    from core import build_hierarchy, read_dem, write_geopackage
+    from core.stored import open_hierarchy
+
+    folder = tmp_path_factory.mktemp("hierarchies")
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            file, row, col, rows, cols = CROPS[name]
+            tif = str(folder / f"{name}.tif")
+            gdal.Translate(tif, f"{DEM_DIR}/{file}", srcWin=[col, row, cols, rows])
+            dem = read_dem(tif)
+            h = build_hierarchy(dem.z, dem.valid, dem.spacing, CROP_TOLERANCES)
+            write_geopackage(folder / f"{name}.gpkg", h, dem)
+            cache[name] = dem, open_hierarchy(folder / f"{name}.gpkg")
+        return cache[name]
+    return get

@@ -27,11 +27,12 @@ def smoke():
 def test_our_own_benchmarks_write_the_paper_tables_and_the_writer(smoke):
     text, _ = smoke
     for title in ("Table 1", "Table 2a", "Table 2b", "Table 3", "Table 4", "The same measures on whole tiles",
-                  "Writing the GeoPackage"):
+                  "Writing the GeoPackage", "Heights at points: the paper's fast spatial search"):
         assert title in text, title
     # The paper's configuration keeps the paper's result on its windows.
     assert "(target: at most 1/5 on every window: met)" in text
     assert os.path.getsize(os.path.join(OUT, "levels_hillshade.png")) > 10_000
+    assert "the same triangle and height at every point: yes" in text
 
 
 def test_beside_pydelatin_and_pymartini(smoke):

@@ -7,7 +7,8 @@ throwaway profile.
 
     toolbox_run.py SPEC
 
-SPEC is JSON: {"parameters": {...}, "load": true|false, "cancel": false, "via": "run" | "processing.run"}.
+SPEC is JSON: {"parameters": {...}, "load": true|false, "cancel": false, "via": "run" | "processing.run",
+"algorithm": "aht:hierarchicaltin" (the default) or another of the provider's}.
 "load" wraps OUTPUT as the dialog does when "Open output file after running algorithm" is ticked
 (a QgsProcessingOutputLayerDefinition whose destinationProject is the project); OUTPUT
 "TEMPORARY_OUTPUT" stays as it is.
@@ -15,8 +16,8 @@ SPEC is JSON: {"parameters": {...}, "load": true|false, "cancel": false, "via": 
 import json
 import sys
 
-from qgis.core import (QgsApplication, QgsProcessingContext, QgsProcessingFeedback, QgsProcessingOutputLayerDefinition,
-                       QgsProject, QgsRenderContext)
+from qgis.core import (QgsApplication, QgsMeshDatasetIndex, QgsMeshLayer, QgsProcessingContext, QgsProcessingFeedback,
+                       QgsProcessingOutputLayerDefinition, QgsProject, QgsRenderContext)
 
 
 class RecordingFeedback(QgsProcessingFeedback):
@@ -45,6 +46,8 @@ class RecordingFeedback(QgsProcessingFeedback):
 
 def describe(tree_layer):
     layer = tree_layer.layer()
+    if isinstance(layer, QgsMeshLayer):
+        return describe_mesh(layer)
     report = {"name": layer.name(), "source": layer.source(), "visible": tree_layer.itemVisibilityChecked(),
               "features": layer.featureCount(), "renderer": None, "ranges": []}
     renderer = layer.renderer() if hasattr(layer, "renderer") else None
@@ -62,6 +65,14 @@ def describe(tree_layer):
     return report
 
 
+def describe_mesh(layer):
+    provider = layer.dataProvider()
+    groups = [layer.datasetGroupMetadata(QgsMeshDatasetIndex(i)).name() for i in range(layer.datasetGroupCount())]
+    return {"name": layer.name(), "source": layer.source(), "mesh": True, "valid": layer.isValid(),
+            "vertices": provider.vertexCount(), "faces": provider.faceCount(), "dataset_groups": groups,
+            "crs": layer.crs().authid(), "renderer_3d": layer.renderer3D().type() if layer.renderer3D() else None}
+
+
 def main(spec):
     app = QgsApplication([], True)
     app.initQgis()
@@ -72,7 +83,8 @@ def main(spec):
     import aht
     plugin = aht.classFactory(None)
     plugin.initProcessing()
-    algorithm = QgsApplication.processingRegistry().createAlgorithmById("aht:hierarchicaltin")
+    algorithm_id = spec.get("algorithm", "aht:hierarchicaltin")
+    algorithm = QgsApplication.processingRegistry().createAlgorithmById(algorithm_id)
 
     project = QgsProject.instance()
     context = QgsProcessingContext()
@@ -86,7 +98,7 @@ def main(spec):
     if spec.get("via") == "processing.run":
         import processing
         try:
-            results, ok = processing.run("aht:hierarchicaltin", parameters, context=context, feedback=feedback), True
+            results, ok = processing.run(algorithm_id, parameters, context=context, feedback=feedback), True
         except Exception as error:  # noqa: BLE001 - the report says what failed
             results, ok = {}, False
             feedback.messages["error"].append(str(error))

@@ -1,0 +1,94 @@
+# SPDX-License-Identifier: GPL-2.0-or-later
+"""What the algorithms that use a hierarchy share: its file, its level, its CRS."""
+from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingAlgorithm, QgsProcessingException,
+                       QgsProcessingParameterFile, QgsProcessingParameterNumber)
+from qgis.PyQt.QtCore import QCoreApplication, QUrl
+from qgis.PyQt.QtGui import QIcon
+
+from .compat import INTEGER
+from .core import InputError
+from .core.stored import open_hierarchy
+from .resource_paths import HELP, ICON
+
+HIERARCHY = "HIERARCHY"
+LEVEL = "LEVEL"
+
+
+class HierarchyAlgorithm(QgsProcessingAlgorithm):
+    """The toolbox group, icon and help page of the algorithms that take a hierarchy."""
+    HIERARCHY = HIERARCHY
+    LEVEL = LEVEL
+
+    def tr(self, text):
+        return QCoreApplication.translate(type(self).__name__, text)
+
+    def createInstance(self):  # noqa: N802 - QGIS API
+        return type(self)()
+
+    def group(self):
+        return self.tr("Using a hierarchy")
+
+    def groupId(self):  # noqa: N802 - QGIS API
+        return "hierarchy"
+
+    def icon(self):
+        return QIcon(str(ICON))
+
+    def helpUrl(self):  # noqa: N802 - QGIS API
+        return QUrl.fromLocalFile(str(HELP)).toString() if HELP.is_file() else ""
+
+
+def hierarchy_parameter(tr):
+    return QgsProcessingParameterFile(HIERARCHY, tr("Hierarchy (GeoPackage written by aht)"), extension="gpkg")
+
+
+def level_parameter(tr, by_area=False):
+    description = (tr("Level (empty: the finest; 0: by area)") if by_area else tr("Level (empty: the finest)"))
+    return QgsProcessingParameterNumber(LEVEL, description, type=INTEGER, minValue=0 if by_area else 1,
+                                        optional=True)
+
+
+def opened(algorithm, parameters, context):
+    """The hierarchy of HIERARCHY, or QgsProcessingException saying why the file is not one."""
+    path = algorithm.parameterAsFile(parameters, HIERARCHY, context)
+    try:
+        return open_hierarchy(path)
+    except InputError as error:
+        raise QgsProcessingException(f"HIERARCHY: {error}") from None
+
+
+def level_of(algorithm, parameters, context, stored, by_area=False):
+    """LEVEL as a 1-based level (the finest when empty), or 0 for "by area"; checked against the file."""
+    if parameters.get(LEVEL) in (None, ""):
+        return stored.n_levels
+    level = algorithm.parameterAsInt(parameters, LEVEL, context)
+    if by_area and level == 0:
+        return 0
+    try:
+        return stored.check_level(level, "LEVEL")
+    except InputError as error:
+        raise QgsProcessingException(str(error)) from None
+
+
+def crs_of(stored):
+    crs = QgsCoordinateReferenceSystem()
+    if stored.crs_wkt:
+        crs = QgsCoordinateReferenceSystem.fromWkt(stored.crs_wkt)
+    return crs
+
+
+def to_hierarchy_crs(source_crs, stored, context, name):
+    """The transform from a layer's CRS to the hierarchy's (None: none needed), or
+    QgsProcessingException when one of them has no CRS and the other has."""
+    from qgis.core import QgsCoordinateTransform
+
+    target = crs_of(stored)
+    if source_crs.isValid() and target.isValid():
+        return None if source_crs == target else QgsCoordinateTransform(source_crs, target,
+                                                                        context.transformContext())
+    if source_crs.isValid() != target.isValid():
+        has, lacks = (name, "the hierarchy") if source_crs.isValid() else ("the hierarchy", name)
+        raise QgsProcessingException(
+            f"{name}: {has} has a CRS and {lacks} has none, so there is no transform between them; "
+            "assign the right CRS (Layer Properties > Source, or gdal_translate -a_srs for the DEM)")
+    return None

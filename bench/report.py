@@ -20,7 +20,7 @@ from osgeo import gdal
 
 from core import build_hierarchy, read_dem, write_geopackage
 
-from . import anchors, lean, paper_tables, search, speed
+from . import anchors, end_to_end, lean, paper_tables, search, speed
 from .common import DEM, WINDOWS, growth_exponent, median_time, window
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -93,8 +93,12 @@ def against_anchors(doc, smoke, repeat, scale_path, scale_name, scale, work):
     doc.anchors(rows)
 
     say("speed against pydelatin")
-    doc.speed(speed.engine_against_delatin(scale_path, SCALE_SERIES, repeat),
-              speed.peak_memory(scale_path, SCALE_SERIES))
+    measured = speed.engine_against_delatin(scale_path, SCALE_SERIES, repeat)
+    say("end to end: the CLI and qgis_process")
+    runs = {"cli": end_to_end.cli(scale_path, SCALE_SERIES, repeat, work),
+            "qgis": end_to_end.qgis_process(scale_path, SCALE_SERIES, repeat, work),
+            "before_bytes": None if smoke else end_to_end.BEFORE_BYTES}
+    doc.speed(measured, speed.peak_memory(scale_path, SCALE_SERIES), runs)
     say("growth")
     sizes = (50, 100, 150) if smoke else (150, 300, 600, 1201)
     doc.growth(speed.growth(SCALE_DEM, sizes, SCALE_SERIES, repeat))
@@ -287,7 +291,7 @@ class Document:
                  + lean.met(all(ratio <= lean.MAX_WINDOW_RATIO for _, ratio in windows)) + ".", "")
 
     # -- speed -------------------------------------------------------------------
-    def speed(self, s, memory):
+    def speed(self, s, memory, runs):
         self.add("## Speed and memory", "",
                  f"{s['dem']} ({s['shape'][0]} x {s['shape'][1]} posts), levels "
                  f"{', '.join(map(str, s['tolerances']))} m ({', '.join(fmt(n) for n in s['levels'])} triangles); "
@@ -297,15 +301,46 @@ class Document:
                  f"| pydelatin, one {s['tolerances'][-1]} m mesh | {fmt(s['delatin_s'], 2)} | 1 |",
                  f"| engine (build_hierarchy) | {fmt(s['engine_s'], 2)} | {fmt(s['engine_ratio'], 1)} "
                  f"(target: at most 8.7: {lean.met(s['engine_ratio'] <= 8.7)}) |",
-                 f"| whole run (read, build, write GeoPackage) | {fmt(s['whole_run_s'], 2)} | "
+                 f"| whole run in one process (read, build, write GeoPackage) | {fmt(s['whole_run_s'], 2)} | "
                  f"{fmt(s['whole_ratio'], 1)} |",
+                 *self._end_to_end_rows(s, runs),
                  "",
+                 f"Where the whole run's time goes: the engine {s['engine_s'] / s['whole_run_s']:.0%}, reading "
+                 f"and writing {1 - s['engine_s'] / s['whole_run_s']:.0%}.", "",
+                 *self._end_to_end_memory(runs),
                  f"A cancel is answered within {s['cancel_gap_s']:.2f} s: the widest gap between two of the "
                  "engine's is_cancelled() calls in those runs (target: under a second).", "",
                  f"Peak resident memory of a fresh process reading the DEM and building the hierarchy: "
                  f"{memory['peak_mb']:.0f} MB (after imports {memory['imports_mb']:.0f} MB, after reading "
                  f"{memory['read_mb']:.0f} MB; target: at most 1 GB).", "")
         self.speed_result = s
+
+    @staticmethod
+    def _end_to_end_rows(s, runs):
+        cli, qgis = runs["cli"], runs["qgis"]
+        ratio = cli["seconds"] / s["delatin_s"]
+        rows = [f"| CLI `python3 -m core`, start to exit | {fmt(cli['seconds'], 2)} | {fmt(ratio, 1)} "
+                f"(target: at most 8: {lean.met(ratio <= 8)}) |"]
+        if qgis:
+            ratio = qgis["seconds"] / s["delatin_s"]
+            rows.append(f"| `qgis_process run aht:hierarchicaltin`, start to exit (QGIS's own start-up with the "
+                        f"plugin: {qgis['startup_s']:.1f} s) | {fmt(qgis['seconds'], 2)} | {fmt(ratio, 1)} "
+                        f"(target: at most 10: {lean.met(ratio <= 10)}) |")
+        return rows
+
+    @staticmethod
+    def _end_to_end_memory(runs):
+        cli, qgis = runs["cli"], runs["qgis"]
+        lines = [f"Peak resident memory, start to exit: the CLI {cli['peak_mb']:.0f} MB (target: at most 350 MB: "
+                 f"{lean.met(cli['peak_mb'] <= 350)})"
+                 + (f", qgis_process {qgis['peak_mb']:.0f} MB (target: at most 500 MB: "
+                    f"{lean.met(qgis['peak_mb'] <= 500)})" if qgis else ", qgis_process not installed") + "."]
+        size = f"The GeoPackage: {cli['bytes'] / 1e6:.1f} MB for {fmt(cli['rows'])} features"
+        if runs["before_bytes"]:
+            ratio = cli["bytes"] / runs["before_bytes"]
+            size += (f", {ratio:.0%} of the {runs['before_bytes'] / 1e6:.1f} MB the writer made of the same "
+                     f"triangles before (target: at most 60%: {lean.met(ratio <= 0.6)})")
+        return lines + ["", size + ".", ""]
 
     def growth(self, g):
         self.add(f"**Growth** (top-left crops of N44W072, levels {', '.join(map(str, g['tolerances']))} m, medians "

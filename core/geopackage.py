@@ -14,6 +14,7 @@ never leaves a partial file and never damages an existing one.
 import configparser
 import datetime
 import fnmatch
+import itertools
 import json
 import os
 import sqlite3
@@ -26,7 +27,11 @@ from .hierarchy import SPLIT_NAMES, Hierarchy, Level
 from .safe_output import check_output_path, written_atomically
 from .styles import level_style
 
-CHUNK = 50_000  # rows per executemany(): bounds memory, and how often is_cancelled() is asked
+CHUNK = 50_000  # rows built at a time: bounds memory, and how often is_cancelled() is asked
+# Rows per INSERT: binding a row's values from Python costs more than SQLite storing it, and one
+# statement of many rows pays the per-statement part once (1.5x faster than executemany, measured).
+# 64 rows of 13 values stay under the 999 variables the oldest SQLite builds allow.
+ROWS_PER_INSERT = 64
 
 _PACKAGE = os.path.dirname(os.path.abspath(__file__))
 
@@ -53,10 +58,12 @@ _STYLE_FIELDS = (("f_table_catalog", ogr.OFTString, 256), ("f_table_schema", ogr
                  ("description", ogr.OFTString, 0), ("owner", ogr.OFTString, 30),
                  ("ui", ogr.OFTString, 30), ("update_time", ogr.OFTDateTime, 0))
 
-# GeoPackage geometry blobs: 8-byte GP header (little endian, flags 0x03 = xy envelope,
-# 0x01 = none), then ISO WKB. Packed (numpy's default), so one record is one blob.
+# GeoPackage geometry blobs: 8-byte GP header (little endian, flags 0x01 = no envelope),
+# then ISO WKB. Packed (numpy's default), so one record is one blob. No envelope: the spec
+# makes it optional, GDAL and QGIS take a layer's extent from gpkg_contents and each feature's
+# box from the R*tree or the WKB, and 32 bytes of 149 per triangle is a fifth of the file.
 _TRIANGLE = np.dtype([("gp", "S2"), ("version", "u1"), ("flags", "u1"), ("srs_id", "<i4"),
-                      ("envelope", "<f8", 4), ("order", "u1"), ("type", "<u4"), ("rings", "<u4"),
+                      ("order", "u1"), ("type", "<u4"), ("rings", "<u4"),
                       ("count", "<u4"), ("xyz", "<f8", (4, 3))])
 _POINT = np.dtype([("gp", "S2"), ("version", "u1"), ("flags", "u1"), ("srs_id", "<i4"),
                    ("order", "u1"), ("type", "<u4"), ("xyz", "<f8", 3)])
@@ -298,8 +305,10 @@ class _Writer:
 
     def _insert(self, con, table, fields, chunks, first_id, n):
         columns = ", ".join(name for name, _ in fields)
-        sql = (f'INSERT INTO "{table}" (fid, {GEOMETRY_COLUMN}, {columns}) '
-               f'VALUES ({", ".join("?" * (len(fields) + 2))})')
+        width = len(fields) + 2
+        row = f'({", ".join("?" * width)})'
+        sql = f'INSERT INTO "{table}" (fid, {GEOMETRY_COLUMN}, {columns}) VALUES '
+        full = sql + ", ".join([row] * ROWS_PER_INSERT)
         # GDAL's triggers would run once per row (feature count) or call SQL functions
         # plain sqlite3 lacks (R*tree): drop them, do their work in bulk, put them back.
         triggers = con.execute("SELECT name, sql FROM sqlite_master WHERE type = 'trigger' AND tbl_name = ?",
@@ -310,7 +319,12 @@ class _Writer:
             con.execute(f'DROP TRIGGER "{name}"')
         done = 0
         for rows, box in chunks:
-            con.executemany(sql, rows)
+            values = list(itertools.chain.from_iterable(rows))
+            whole = len(box) // ROWS_PER_INSERT * ROWS_PER_INSERT * width
+            step = ROWS_PER_INSERT * width
+            con.executemany(full, (values[i:i + step] for i in range(0, whole, step)))
+            if whole < len(values):
+                con.execute(sql + ", ".join([row] * ((len(values) - whole) // width)), values[whole:])
             boxes[done:done + len(box)] = box
             done += len(box)
             self._tick(len(box))
@@ -336,7 +350,7 @@ class _Writer:
             t = np.asarray(level.triangles[start:stop], np.int64)
             x, y = self.x[t], self.y[t]
             box = np.stack([x.min(1), x.max(1), y.min(1), y.max(1)], axis=1)
-            blobs = _triangle_blobs(x, y, self.z[t], box, srs_id)
+            blobs = _triangle_blobs(x, y, self.z[t], srs_id)
             ids = np.arange(first + start + 1, first + stop + 1).tolist()
             parent = [None] * (stop - start) if k == 0 else _ids(level.parent[start:stop], above)
             nbr = np.asarray(level.neighbours[start:stop])
@@ -459,11 +473,10 @@ def triangle_wkb(x, y, z):
     return _split(record)
 
 
-def _triangle_blobs(x, y, z, box, srs_id):
-    """GeoPackage blobs of POLYGON Z triangles from (n, 3) vertex coordinates and their boxes."""
+def _triangle_blobs(x, y, z, srs_id):
+    """GeoPackage blobs of POLYGON Z triangles from (n, 3) vertex coordinates."""
     record = np.zeros(len(x), _TRIANGLE)
-    record["gp"], record["flags"], record["srs_id"] = b"GP", 0x03, srs_id
-    record["envelope"] = box
+    record["gp"], record["flags"], record["srs_id"] = b"GP", 0x01, srs_id
     record["order"], record["type"], record["rings"], record["count"] = 1, _WKB_POLYGON_Z, 1, 4
     xyz = record["xyz"]
     xyz[:, :3, 0], xyz[:, :3, 1], xyz[:, :3, 2] = x, y, z
@@ -480,12 +493,10 @@ def _split(record):
 def _ids(index, offset):
     """0-based indices into a level whose first tri_id is offset + 1; -1 -> NULL."""
     index = np.asarray(index, np.int64)
-    ids = index + (offset + 1)
-    if (index >= 0).all():
-        return ids.tolist()
-    ids = ids.astype(object)
-    ids[index < 0] = None
-    return ids.tolist()
+    ids = (index + (offset + 1)).tolist()
+    for i in np.flatnonzero(index < 0).tolist():  # few: the border's neighbours, level 1's parents
+        ids[i] = None
+    return ids
 
 
 def _default_styles():

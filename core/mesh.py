@@ -150,8 +150,9 @@ class Mesh:
     def begin_level(self):
         live = self.live
         self.anc[live] = np.arange(len(live))
-        self.start_R = self.pr[self.V[live]]
-        self.start_C = self.pc[self.V[live]]
+        # int32: a level's corners are kept through the level, and rows and columns fit.
+        self.start_R = self.pr[self.V[live]].astype(np.int32)
+        self.start_C = self.pc[self.V[live]].astype(np.int32)
 
     def measure(self, ids, full=False):
         for lo in range(0, len(ids), 1 << 16):  # bounds the per-triangle temporaries
@@ -193,6 +194,9 @@ class Mesh:
         """Split until every triangle is within `tol`, or until the cap stops the level.
 
         Returns the level as arrays over the live triangles, in order."""
+        if self.levels_done:  # here, not at the end of the level above: the last level needs neither
+            self.compact()
+            self.begin_level()
         passes = created = 0
         candidates = self.live
         failing0 = None
@@ -246,14 +250,12 @@ class Mesh:
                 candidates = np.union1d(candidates, changed)
             passes += 1
             created += int(N_CHILDREN[plan["kind"]].sum())
-            if self.n_tri > len(self.live) * 3 // 2 + 4096:  # intermediate triangles pile up
+            if self.n_tri > len(self.live) * 5 // 4 + 4096:  # intermediate triangles pile up
                 new_id = self.compact()
                 candidates = new_id[candidates]
         snapshot = self.snapshot(tol, met, passes, created)
         self.check_cancel()
-        self.compact()
         self.levels_done += 1
-        self.begin_level()
         return snapshot
 
     @property
@@ -575,5 +577,6 @@ class Mesh:
             "V": self.V[live], "parent": self.anc[live], "code": self.code[live],
             "N": np.where(N >= 0, self.slot[np.maximum(N, 0)], -1).astype(np.int32),
             "max_error": np.maximum(row_max(self.err[live]), 0.0),
-            "sse": self.sse[live], "cnt": self.cnt[live], "nvalid": self.nvalid[live],
+            # Sums and a flag, not per-triangle values: levels wait here until the last one is done.
+            "sse": float(self.sse[live].sum()), "cnt": int(self.cnt[live].sum()), "valid": self.nvalid[live] > 0,
         }

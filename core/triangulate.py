@@ -109,7 +109,7 @@ def build_hierarchy(z, valid=None, spacing=(1.0, 1.0), tolerances=(10.0,), *, me
         raw.append(mesh.refine(tol, caps[i], level_progress))
         if on_level is not None:
             r = raw[-1]
-            on_level(i + 1, {"tolerance": tol, "triangles": int((r["nvalid"] > 0).sum()), "met": bool(r["met"]),
+            on_level(i + 1, {"tolerance": tol, "triangles": int(r["valid"].sum()), "met": bool(r["met"]),
                              "error": float(r["max_error"].max(initial=0.0)), "passes": int(r["passes"])})
     mesh.release_triangles()  # the levels are in `raw` now
     hierarchy = _assemble(mesh, raw, method, options, mesh.check_cancel)
@@ -144,7 +144,7 @@ def _assemble(mesh, raw, method, options, check_cancel):
         # Each valid post is counted once: by the triangle owning it, or as a vertex (error 0).
         vertex = np.zeros(mesh.n_points, bool)
         vertex[r["V"]] = True
-        counted = int(r["cnt"].sum()) + int((vertex & ~mesh.pfilled[:mesh.n_points]).sum())
+        counted = r["cnt"] + int((vertex & ~mesh.pfilled[:mesh.n_points]).sum())
         max_error = r["max_error"][idx]
         levels.append(H.Level(
             tolerance=float(r["tolerance"]),
@@ -157,7 +157,7 @@ def _assemble(mesh, raw, method, options, check_cancel):
                                    for lo in range(0, len(V), 65536)] or [np.zeros(0)]),
             n_points=int((first_level <= i + 1).sum()),
             error=float(max_error.max(initial=0.0)),
-            rmse=math.sqrt(r["sse"].sum() / counted) if counted else 0.0,
+            rmse=math.sqrt(r["sse"] / counted) if counted else 0.0,
             met=bool(r["met"]),
             mean_children=len(idx) / previous_count if i and previous_count else float("nan"),
             passes=int(r["passes"]),
@@ -176,7 +176,7 @@ def _assemble(mesh, raw, method, options, check_cancel):
 def _kept(mesh, raw):
     """Which triangles of each level go out: those holding a valid post, plus what the
     tree needs to stay whole (their parents, and a triangle at every point in use)."""
-    kept = [r["nvalid"] > 0 for r in raw]
+    kept = [r["valid"].copy() for r in raw]
     changed = True
     while changed:
         changed = False

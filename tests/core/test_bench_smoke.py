@@ -46,6 +46,12 @@ def test_beside_pydelatin_and_pymartini(smoke):
     assert "checker clean at every level (met)" in text and "identical bit for bit: yes" in text
     ratio = re.search(r"engine \(build_hierarchy\) \| ([\d.]+) \| ([\d.]+)", text)
     assert ratio and float(ratio.group(1)) > 0
+    cli = re.search(r"CLI `python3 -m core`, start to exit \| ([\d.]+) \| ([\d.]+) "
+                    r"\(target: at most 8: (met|NOT met)\)", text)
+    assert cli and float(cli.group(1)) > 0, "the end-to-end CLI row"
+    memory = re.search(r"Peak resident memory, start to exit: the CLI (\d+) MB", text)
+    assert memory and int(memory.group(1)) > 50, "the CLI's peak memory"
+    assert "`qgis_process run aht:hierarchicaltin`, start to exit" in text
     for plot in ("triangles_vs_tolerance.png", "sliver_distribution.png", "time_vs_size.png",
                  "side_by_side_defaults.png", "side_by_side_paper.png"):
         assert os.path.getsize(os.path.join(OUT, plot)) > 10_000, plot

@@ -1,0 +1,87 @@
+# SPDX-License-Identifier: GPL-2.0-or-later
+"""What a user waits for: the CLI and qgis_process from start to exit, their peak memory, the file."""
+import os
+import shutil
+import sqlite3
+import subprocess
+import sys
+import time
+import zipfile
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+QGIS_PROCESS = shutil.which("qgis_process.bin")  # the wrapper adds --noversioncheck, which 3.22 rejects
+# The file the writer made before multi-row inserts and envelope-free blobs, for the same triangles:
+# N44W072 at 80/40/20/10/5 m, default configuration, measured at commit 7eb59ee.
+BEFORE_BYTES = 306_860_032
+
+
+def timed(command, env=None):
+    """(seconds, peak resident MB) of a command run to its end.
+
+    The peak is the process's VmHWM, read until it exits: it never falls, and a child's own
+    getrusage() maximum would start from the size of this (large) bench process."""
+    start = time.perf_counter()
+    process = subprocess.Popen(command, cwd=REPO, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                               stderr=subprocess.PIPE, text=True)
+    peak = 0.0
+    while process.poll() is None:
+        try:
+            with open(f"/proc/{process.pid}/status") as status:
+                peak = max(peak, next(int(line.split()[1]) for line in status if line.startswith("VmHWM")) / 1024)
+        except (OSError, StopIteration):
+            pass
+        time.sleep(0.02)
+    seconds = time.perf_counter() - start
+    errors = process.stderr.read()
+    if process.returncode:
+        raise RuntimeError(f"{command[0]} failed ({process.returncode}): {errors.strip()[-500:]}")
+    return seconds, peak
+
+
+def median_of(runs):
+    runs = sorted(runs)
+    return runs[len(runs) // 2]
+
+
+def cli(path, tolerances, repeat, work):
+    out = os.path.join(work, "cli.gpkg")
+    command = [sys.executable, "-m", "core", path, out, "--tolerances", ",".join(map(str, tolerances))]
+    runs = [timed(command, dict(os.environ, GDAL_PAM_ENABLED="NO")) for _ in range(repeat)]
+    return {"seconds": median_of(s for s, _ in runs), "peak_mb": max(p for _, p in runs), "bytes": os.path.getsize(out),
+            "rows": _rows(out)}
+
+
+def qgis_process(path, tolerances, repeat, work):
+    """The packaged plugin in a throwaway profile, as `make demo` runs it; None without QGIS."""
+    if QGIS_PROCESS is None:
+        return None
+    build = os.path.join(work, "package")
+    made = subprocess.run(["make", "-C", REPO, "package", f"BUILD={build}/build", f"DIST={build}/dist"],
+                          capture_output=True, text=True, stdin=subprocess.DEVNULL)
+    if made.returncode:
+        raise RuntimeError(f"make package failed: {made.stderr.strip()[-500:]}")
+    profile = os.path.join(work, "profile")
+    plugins = os.path.join(profile, "profiles", "default", "python", "plugins")
+    os.makedirs(plugins, exist_ok=True)
+    with zipfile.ZipFile(os.path.join(build, "dist", "aht.zip")) as archive:
+        archive.extractall(plugins)
+    ini = os.path.join(profile, "profiles", "default", "QGIS", "QGIS3.ini")
+    os.makedirs(os.path.dirname(ini), exist_ok=True)
+    with open(ini, "w") as f:
+        f.write("[PythonPlugins]\naht=true\n")
+    env = dict(os.environ, QT_QPA_PLATFORM="offscreen", QGIS_CUSTOM_CONFIG_PATH=profile, GDAL_PAM_ENABLED="NO")
+    out = os.path.join(work, "qgis.gpkg")
+    command = [QGIS_PROCESS, "run", "aht:hierarchicaltin", "--", f"INPUT={os.path.abspath(path)}",
+               f"TOLERANCES={','.join(map(str, tolerances))}", f"OUTPUT={out}"]
+    runs = [timed(command, env) for _ in range(repeat)]
+    startup, _ = timed([QGIS_PROCESS, "list"], env)  # QGIS's own start-up, with the plugin loaded
+    return {"seconds": median_of(s for s, _ in runs), "peak_mb": max(p for _, p in runs), "startup_s": startup,
+            "bytes": os.path.getsize(out)}
+
+
+def _rows(path):
+    con = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+    try:
+        return sum(n for (n,) in con.execute("SELECT feature_count FROM gpkg_ogr_contents"))
+    finally:
+        con.close()

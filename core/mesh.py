@@ -7,7 +7,7 @@ points (shared across edges) -> the patterns of the paper's Figure 2 -> children
 """
 import numpy as np
 
-from . import guard, hierarchy as H, schedule
+from . import capped, guard, hierarchy as H, schedule
 from .errors import Cancelled
 from .flips import flip, flip_unmeasured
 from .geometry import distance_to_triangles, sliver
@@ -203,13 +203,15 @@ class Mesh:
         done = 0.0
         met = True
         # Under a cap the level may stop anywhere on the way, and a split can raise the error nearby:
-        # the last state no worse than the level above is kept to fall back on.
-        above = self.error() if cap else None
+        # the state of least error so far (the latest of equals), never worse than the level above,
+        # is kept to fall back on.
+        best = self.error() if cap else None
         kept = None
+        free = False  # capped passes may raise the error for a while
         while True:
             self.check_cancel()
-            if cap and self.error() <= above:
-                kept = (self.checkpoint(), passes, created)
+            if cap and self.error() <= best:
+                best, kept = self.error(), (self.checkpoint(), passes, created)
             candidates = self.failing(candidates, tol)
             area = int(self.twice_area(candidates).sum())
             failing0 = failing0 or max(area, 1)
@@ -232,16 +234,25 @@ class Mesh:
             state = self.region_errors(candidates)
             plan = self.plan(candidates, state, tol, allowed)
             self.check_cancel()
-            if cap and (not met or self.count_after(plan) > cap):
+            if cap and (not met or capped.count_after(self, plan) > cap):
                 met = False
-                if self.error() > above:  # the passes so far raised the error: the last good state
-                    state, passes, created = kept  # takes the capped pass instead
+                if not free and self.error() > best:  # the passes so far raised the error: the kept
+                    state, passes, created = kept  # state takes the capped passes instead
                     self.restore(state)
                     candidates = self.live
                     continue
-                made = self.capped_pass(candidates, state, tol, cap, allowed, above)
-                passes, created = passes + bool(made), created + made
-                break
+                made = capped.capped_pass(self, candidates, state, tol, cap, allowed, None if free else best)
+                if made is None:  # not one more split fits under the cap
+                    break
+                if not made:
+                    # Every split that fits raises the error past the level above for now: later
+                    # passes may bring it down; the last state no worse is kept to fall back on.
+                    free = True
+                    candidates = self.live
+                    continue
+                passes, created = passes + 1, created + made
+                candidates = self.live  # capped passes go on while the cap leaves room
+                continue
             candidates, children = self.apply(candidates, plan)
             candidates = np.union1d(candidates, waiting)
             if self.flips:
@@ -253,6 +264,9 @@ class Mesh:
             if self.n_tri > len(self.live) * 5 // 4 + 4096:  # intermediate triangles pile up
                 new_id = self.compact()
                 candidates = new_id[candidates]
+        if cap and not met and self.error() > best:  # back to the state of least error
+            state, passes, created = kept
+            self.restore(state)
         snapshot = self.snapshot(tol, met, passes, created)
         self.check_cancel()
         self.levels_done += 1
@@ -439,46 +453,6 @@ class Mesh:
         XR = np.concatenate([p["Rv"][ar, cols], EA // g.cols, c // g.cols], axis=1)
         XC = np.concatenate([p["Cv"][ar, cols], EA % g.cols, c % g.cols], axis=1)
         return XR, XC
-
-    def count_after(self, plan):
-        kind = plan["kind"]
-        return len(self.live) - int((kind != NONE).sum()) + int(N_CHILDREN[kind].sum())
-
-    def capped_pass(self, ids, s, tol, cap, within, above):
-        """The last pass of a capped level: the worst triangles that fit under `cap`, and fewer of
-        them while that raises the level's error above `above`. Returns the triangles made."""
-        before = self.checkpoint()
-        most = len(ids)
-        while most:
-            plan = self.capped_plan(ids, s, tol, cap, within, most)
-            if plan is None:
-                return 0
-            _, children = self.apply(ids, plan)
-            if self.flips:
-                flip(self, children, tol, same_parent=not self.free, keep_failing=False)
-            if self.error() <= above:
-                return int(N_CHILDREN[plan["kind"]].sum())
-            self.restore(before)
-            most = plan["worst"] // 2
-        return 0
-
-    def capped_plan(self, ids, s, tol, cap, within=None, most=None):
-        """Split only the worst triangles (of those `within` may split; `most` of them at most), as
-        many as keep the level within `cap` (None: not one)."""
-        order = np.argsort(-s["emax"], kind="stable")
-        # Splitting the `lo` worst fits, the `hi` worst does not.
-        lo, hi, best = 0, len(ids) if most is None else min(most + 1, len(ids)), None
-        while hi - lo > 1:
-            mid = (lo + hi) // 2
-            # The `mid` worst, and those as bad: both sides of a worst edge have its error.
-            allowed = s["emax"] >= s["emax"][order[mid - 1]]
-            plan = self.plan(ids, s, tol, allowed if within is None else allowed & within)
-            if (plan["kind"] != NONE).any() and self.count_after(plan) <= cap:
-                lo, best = mid, plan
-                best["worst"] = mid
-            else:
-                hi = mid
-        return best
 
     # -- applying a pass ---------------------------------------------------------
     def apply(self, ids, p):

@@ -5,6 +5,7 @@ import shutil
 import sqlite3
 import subprocess
 import sys
+import tempfile
 import time
 import zipfile
 
@@ -20,19 +21,23 @@ def timed(command, env=None):
 
     The peak is the process's VmHWM, read until it exits: it never falls, and a child's own
     getrusage() maximum would start from the size of this (large) bench process."""
-    start = time.perf_counter()
-    process = subprocess.Popen(command, cwd=REPO, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                               stderr=subprocess.PIPE, text=True)
-    peak = 0.0
-    while process.poll() is None:
-        try:
-            with open(f"/proc/{process.pid}/status") as status:
-                peak = max(peak, next(int(line.split()[1]) for line in status if line.startswith("VmHWM")) / 1024)
-        except (OSError, StopIteration):
-            pass
-        time.sleep(0.02)
-    seconds = time.perf_counter() - start
-    errors = process.stderr.read()
+    # stderr to a file, not a pipe: nothing is read from a pipe while the process runs, and a full one would stall it.
+    with tempfile.TemporaryFile("w+") as stderr:
+        start = time.perf_counter()
+        process = subprocess.Popen(command, cwd=REPO, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                   stderr=stderr, text=True)
+        peak = 0.0
+        while process.poll() is None:
+            try:
+                with open(f"/proc/{process.pid}/status") as status:
+                    peak = max(peak, next(int(line.split()[1]) for line in status
+                                          if line.startswith("VmHWM")) / 1024)
+            except (OSError, StopIteration):
+                pass
+            time.sleep(0.02)
+        seconds = time.perf_counter() - start
+        stderr.seek(0)
+        errors = stderr.read()
     if process.returncode:
         raise RuntimeError(f"{command[0]} failed ({process.returncode}): {errors.strip()[-500:]}")
     return seconds, peak

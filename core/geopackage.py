@@ -97,6 +97,12 @@ def read_geopackage(path):
     Level.passes, Level.created and Hierarchy.initial_triangles are not stored:
     they come back as 0.
     """
+    return read_with_points(path)[0]
+
+
+def read_with_points(path):
+    """(Hierarchy, (n, 3) x, y, z of its points, the header's CRS WKT) of a file written by
+    write_geopackage."""
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise InputError(f"{path}: no such file: expected a GeoPackage written by aht")
@@ -565,15 +571,16 @@ def _uri_path(path):
 # -- reading -----------------------------------------------------------------------------
 
 def _read(con):
-    header = con.execute("SELECT rows, cols, spacing_x, spacing_y, n_levels, method, options FROM header").fetchone()
+    header = con.execute("SELECT rows, cols, spacing_x, spacing_y, n_levels, method, options, crs "
+                         "FROM header").fetchone()
     if header is None:
         raise sqlite3.DatabaseError("the header table is empty")
-    rows, cols, sx, sy, n_levels, method, options = header
+    rows, cols, sx, sy, n_levels, method, options, crs = header
     points = con.execute("SELECT pt_id, row, col, level, filled FROM points ORDER BY pt_id").fetchall()
     points = np.array(points, np.int64).reshape(-1, 5)
     if (points[:, 0] != np.arange(1, len(points) + 1)).any():
         raise sqlite3.DatabaseError("points.pt_id is not 1..n")
-    blobs = [b for (b,) in con.execute(f"SELECT {GEOMETRY_COLUMN} FROM points ORDER BY pt_id")]
+    xyz = point_xyz([b for (b,) in con.execute(f"SELECT {GEOMETRY_COLUMN} FROM points ORDER BY pt_id")])
     stats = {r[0]: r[1:] for r in con.execute(
         "SELECT level, tolerance, n_points, max_error, rmse, met, mean_children FROM levels")}
     split = "CASE split " + " ".join(f"WHEN '{name}' THEN {i}" for i, name in enumerate(SPLIT_NAMES)) + " END"
@@ -600,9 +607,9 @@ def _read(con):
             passes=0, created=0))
         previous_ids = ids
     return Hierarchy(shape=(rows, cols), spacing=(sx, sy), point_row=points[:, 1].astype(np.int32),
-                     point_col=points[:, 2].astype(np.int32), point_z=point_xyz(blobs)[:, 2].copy(),
+                     point_col=points[:, 2].astype(np.int32), point_z=xyz[:, 2].copy(),
                      point_level=points[:, 3].astype(np.int16), point_filled=points[:, 4].astype(bool),
-                     levels=tuple(levels), method=method, options=json.loads(options or "{}"))
+                     levels=tuple(levels), method=method, options=json.loads(options or "{}")), xyz, crs or ""
 
 
 def _index_of(ids, level_ids):

@@ -5,13 +5,12 @@ The posts' georeferencing is read back from the points themselves (each has its 
 column and its map position), so it needs nothing the schema does not hold.
 """
 import os
-import sqlite3
 from dataclasses import dataclass
 
 import numpy as np
 
 from .errors import InputError
-from .geopackage import GEOMETRY_COLUMN, point_xyz, read_geopackage
+from .geopackage import read_with_points
 
 
 @dataclass(frozen=True, eq=False)
@@ -51,16 +50,7 @@ class Stored:
 def open_hierarchy(path):
     """Read an aht GeoPackage; InputError when it is not one."""
     path = os.fspath(path)
-    h = read_geopackage(path)
-    con = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
-    try:
-        crs = con.execute("SELECT crs FROM header").fetchone()[0] or ""
-        blobs = [b for (b,) in con.execute(f"SELECT {GEOMETRY_COLUMN} FROM points ORDER BY pt_id")]
-    except sqlite3.DatabaseError as e:
-        raise InputError(f"{path}: expected a GeoPackage written by aht, cannot read it ({e})") from None
-    finally:
-        con.close()
-    xyz = point_xyz(blobs)
+    h, xyz, crs = read_with_points(path)
     return Stored(hierarchy=h, crs_wkt=crs, geotransform=_geotransform(h, xyz), path=path,
                   point_x=xyz[:, 0], point_y=xyz[:, 1])
 

@@ -21,6 +21,7 @@ from core.safe_output import STALE_SECONDS, remove_stale_parts
 import data
 from invariants import check_hierarchy
 from odd_files import tif
+from part_files import part_files, wait_for_part_file
 
 REPO = str(data.REPO)
 SAMPLE_DEM = os.path.join(REPO, "resources", "mount_washington_srtm3.tif")
@@ -55,22 +56,6 @@ def refused(done, message, status=2):
     assert done.returncode == status, said
     assert message in said, said
     assert "Traceback" not in said, said
-
-
-def part_files(folder):
-    return [name for name in os.listdir(folder) if ".part." in name]
-
-
-def wait_for_part_file(process, folder, timeout=300):
-    start = time.monotonic()
-    while time.monotonic() - start < timeout:
-        if part_files(folder):
-            time.sleep(0.5)  # well into the write
-            return
-        if process.poll() is not None:
-            pytest.fail(f"the run ended before writing: {process.communicate()}")
-        time.sleep(0.05)
-    pytest.fail("no part file appeared")
 
 
 def test_input_and_output_the_same_file_is_refused_and_the_dem_kept(tmp_path):

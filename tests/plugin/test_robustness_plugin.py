@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from osgeo import gdal, osr
 
+from part_files import part_files, wait_for_part_file
 from plugin_env import ALGORITHM, DEM_DIR, QGIS_PROCESS, SAMPLE_DEM, headless_env, query
 
 BIG_DEM = DEM_DIR / "N44W072.hgt"
@@ -31,22 +32,6 @@ def start(profile, **parameters):
                              *(f"{name}={value}" for name, value in parameters.items())],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL,
                             env=headless_env(profile))
-
-
-def part_files(folder):
-    return [name for name in os.listdir(folder) if ".part." in name]
-
-
-def wait_for_part_file(process, folder, timeout=300):
-    begin = time.monotonic()
-    while time.monotonic() - begin < timeout:
-        if part_files(folder):
-            time.sleep(0.5)
-            return
-        if process.poll() is not None:
-            pytest.fail(f"the run ended before writing: {process.communicate()}")
-        time.sleep(0.05)
-    pytest.fail("no part file appeared")
 
 
 def test_input_and_output_the_same_file_is_refused(run_algorithm, tmp_path):

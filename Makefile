@@ -11,7 +11,7 @@ PLUGIN_DIR := $(HOME)/.local/share/QGIS/QGIS3/profiles/default/python/plugins/ah
 SAMPLE_DEM := resources/mount_washington_srtm3.tif
 DEMO_TOLERANCES := 80,40,20,10
 
-DEB_PACKAGES := qgis python3-qgis qgis-providers python3-gdal gdal-bin python3-numpy python3-shapely \
+DEB_PACKAGES := qgis python3-qgis qgis-providers python3-gdal gdal-bin python3-numpy python3-shapely python3-dask python3-distributed \
 	python3-pyproj python3-fiona python3-pytest python3-hypothesis python3-matplotlib python3-venv python3-flake8
 SUDO := $(if $(filter 0,$(shell id -u)),,sudo)
 

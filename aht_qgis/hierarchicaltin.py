@@ -32,6 +32,7 @@ from .compat import ADVANCED, DOUBLE, INTEGER
 from .core import (Cancelled, InputError, OutputError, build_hierarchy, check_output_path, parse_tolerances,
                    read_dem, write_geopackage)
 from .core.inputs import parse_caps
+from .core.tiles import write_tiled
 from .core.styles import level_style
 from .layer_styling import style_loaded_layer
 from .signals import stop_on_sigterm
@@ -55,6 +56,8 @@ class HierarchicalTin(QgsProcessingAlgorithm):
     FLIPS = "FLIPS"
     GUARD = "GUARD"
     WORST_FIRST = "WORST_FIRST"
+    TILE_SIZE = "TILE_SIZE"
+    WORKERS = "WORKERS"
     OUTPUT = "OUTPUT"
     LEVELS = "LEVELS"
     FINEST = "FINEST"
@@ -218,6 +221,12 @@ class HierarchicalTin(QgsProcessingAlgorithm):
             QgsProcessingParameterBoolean(
                 self.WORST_FIRST, self.tr("Split the worst triangles first (fewer triangles)"),
                 defaultValue=True),
+            QgsProcessingParameterNumber(
+                self.TILE_SIZE, self.tr("Tile size in posts, for DEMs too large for memory (0: no tiles)"),
+                type=INTEGER, defaultValue=0, minValue=0),
+            QgsProcessingParameterNumber(
+                self.WORKERS, self.tr("Worker processes for tiles (0: one per core)"), type=INTEGER,
+                defaultValue=0, minValue=0),
         ]
         for parameter in advanced:
             parameter.setFlags(parameter.flags() | ADVANCED)
@@ -332,33 +341,31 @@ class HierarchicalTin(QgsProcessingAlgorithm):
             raise QgsProcessingException(self.tr(
                 "CELL must be 0 (chosen from the DEM) or a cell size of at least 2 posts (got {}).").format(cell))
 
+        tile_size = self.parameterAsInt(parameters, self.TILE_SIZE, context)
+        if tile_size == 1 or tile_size < 0:
+            raise QgsProcessingException(self.tr(
+                "TILE_SIZE must be 0 (no tiles) or a tile size of at least 2 posts (got {}).").format(tile_size))
+        workers = self.parameterAsInt(parameters, self.WORKERS, context)
+        if workers < 0:
+            raise QgsProcessingException(self.tr(
+                "WORKERS must be 0 (one per core) or a number of processes (got {}).").format(workers))
         method = self.METHODS[self.parameterAsEnum(parameters, self.METHOD, context)]
         significance = self.SIGNIFICANCES[self.parameterAsEnum(parameters, self.SIGNIFICANCE, context)]
         centre = self.CENTRES[self.parameterAsEnum(parameters, self.CENTER, context)]
 
+        options = dict(method=method, significance=significance, percent=percent, centre=centre,
+                       max_triangles=max_triangles,
+                       start=self.STARTS[self.parameterAsEnum(parameters, self.START, context)], cell=cell,
+                       flips=self.parameterAsBool(parameters, self.FLIPS, context),
+                       guard=self.parameterAsBool(parameters, self.GUARD, context),
+                       worst_first=self.parameterAsBool(parameters, self.WORST_FIRST, context))
         try:
             stop_on_sigterm(feedback)
-            feedback.setProgressText(self.tr("Reading the DEM"))
-            dem = read_dem(dataset, band=band)
-            for warning in dem.warnings:
-                feedback.pushWarning(warning)
-            feedback.setProgress(READ_END)
-
-            hierarchy = build_hierarchy(
-                dem.z, dem.valid, dem.spacing, tolerances, method=method, significance=significance,
-                percent=percent, centre=centre, max_triangles=max_triangles,
-                start=self.STARTS[self.parameterAsEnum(parameters, self.START, context)], cell=cell,
-                flips=self.parameterAsBool(parameters, self.FLIPS, context),
-                guard=self.parameterAsBool(parameters, self.GUARD, context),
-                worst_first=self.parameterAsBool(parameters, self.WORST_FIRST, context),
-                progress=self.level_progress(feedback, tolerances),
-                is_cancelled=feedback.isCanceled, on_level=self.level_done(feedback, tolerances))
-            self.report_levels(hierarchy, max_triangles, feedback)
-
-            feedback.setProgressText(self.tr("Writing the GeoPackage"))
-            write_geopackage(
-                output, hierarchy, dem, progress=self.progress_between(feedback, BUILD_END, 100.0),
-                is_cancelled=feedback.isCanceled, log=feedback.pushDebugInfo)
+            if tile_size:
+                hierarchy = self.run_tiled(dataset, band, output, tolerances, tile_size, workers, options,
+                                           max_triangles, feedback)
+            else:
+                hierarchy = self.run_whole(dataset, band, output, tolerances, options, max_triangles, feedback)
         except (InputError, OutputError) as error:
             raise QgsProcessingException(str(error)) from None
         except Cancelled:
@@ -372,6 +379,38 @@ class HierarchicalTin(QgsProcessingAlgorithm):
             self.load_on_completion(output, hierarchy, context, project, self.layer_stem(parameters, layer, output))
         return {self.OUTPUT: output, self.LEVELS: len(hierarchy.levels),
                 self.FINEST: f"{output}|layername=level_{len(hierarchy.levels)}"}
+
+    def run_whole(self, dataset, band, output, tolerances, options, max_triangles, feedback):
+        """The DEM in one piece, in this process."""
+        feedback.setProgressText(self.tr("Reading the DEM"))
+        dem = read_dem(dataset, band=band)
+        for warning in dem.warnings:
+            feedback.pushWarning(warning)
+        feedback.setProgress(READ_END)
+
+        hierarchy = build_hierarchy(
+            dem.z, dem.valid, dem.spacing, tolerances, progress=self.level_progress(feedback, tolerances),
+            is_cancelled=feedback.isCanceled, on_level=self.level_done(feedback, tolerances), **options)
+        self.report_levels(hierarchy, max_triangles, feedback)
+
+        feedback.setProgressText(self.tr("Writing the GeoPackage"))
+        write_geopackage(
+            output, hierarchy, dem, progress=self.progress_between(feedback, BUILD_END, 100.0),
+            is_cancelled=feedback.isCanceled, log=feedback.pushDebugInfo)
+        return hierarchy
+
+    def run_tiled(self, dataset, band, output, tolerances, tile_size, workers, options, max_triangles, feedback):
+        """Tiles with their seams fixed first, in worker processes (the core's tiles.py); Dask is
+        imported only by the core's cluster runs, never here."""
+        feedback.setProgressText(self.tr("Triangulating tiles of {} posts").format(tile_size))
+        hierarchy, warnings = write_tiled(
+            dataset, output, tolerances, tile_size, band=band, workers=workers,
+            progress=self.progress_between(feedback, 0.0, 100.0), is_cancelled=feedback.isCanceled,
+            log=feedback.pushDebugInfo, **options)
+        for warning in warnings:
+            feedback.pushWarning(warning)
+        self.report_levels(hierarchy, max_triangles, feedback)
+        return hierarchy
 
     def destination_project(self, parameters):
         """The project the user asked the output to be loaded into, or None: QGIS's rule, as its

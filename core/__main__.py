@@ -12,6 +12,7 @@ from .dem import read_dem
 from .errors import Cancelled, InputError
 from .geopackage import check_output_path, write_geopackage
 from .inputs import parse_caps, parse_tolerances
+from .tiles import write_tiled
 from .triangulate import build_hierarchy
 
 
@@ -52,6 +53,14 @@ def main(argv=None):
                         help="split every failing triangle in each pass, not only the worst around them")
     parser.add_argument("--paper", action="store_true",
                         help="the paper's algorithm exactly: --start rectangle --no-flips --no-guard --no-worst-first")
+    parser.add_argument("--tile-size", type=int, default=0,
+                        help="cut the DEM into tiles of this many posts a side, sharing their borders, and "
+                             "triangulate them apart (default 0: one piece); for DEMs too large for memory")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="with --tile-size: processes triangulating tiles at once (default 1; 0: one per core)")
+    parser.add_argument("--scheduler", default="",
+                        help="with --tile-size: run the tiles on the dask.distributed scheduler at this address "
+                             "(e.g. tcp://host:8786); every worker must open the DEM at the same path or URL")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress indicator")
     args = parser.parse_args(argv)
     if args.paper:
@@ -62,6 +71,20 @@ def main(argv=None):
     try:
         tolerances = parse_tolerances(args.tolerances)
         check_output_path(args.output, inputs=[args.dem])
+        if (args.workers != 1 or args.scheduler) and not args.tile_size:
+            raise InputError("--workers and --scheduler share out tiles: expected --tile-size too")
+        if args.tile_size:
+            with cancel:
+                h, warnings = write_tiled(
+                    args.dem, args.output, tolerances, args.tile_size, band=args.band, workers=args.workers,
+                    scheduler=args.scheduler or None, method=args.method, significance=args.significance,
+                    percent=args.percent, centre=args.centre, max_triangles=args.max_triangles, start=args.start,
+                    cell=args.cell, flips=args.flips, guard=args.guard, worst_first=args.worst_first,
+                    progress=show.phase("triangulating tiles", 0.0, 1.0), is_cancelled=cancel, log=show.log)
+            show.done()
+            for warning in warnings:
+                print(f"warning: {warning}", file=sys.stderr)
+            return _report(h, args)
         dem = read_dem(args.dem, band=args.band)
         for warning in dem.warnings:
             print(f"warning: {warning}", file=sys.stderr)
@@ -92,6 +115,10 @@ def main(argv=None):
         print(f"error: unexpected {type(e).__name__}: {e} (a bug in aht: please report it with the command line)",
               file=sys.stderr)
         return 1
+    return _report(h, args)
+
+
+def _report(h, args):
     caps = parse_caps(args.max_triangles, len(h.levels))
     for k, level in enumerate(h.levels, 1):
         print(f"level {k}: tolerance {level.tolerance:g}, {level.n_triangles} triangles, "

@@ -45,8 +45,13 @@ class Dem:
                 gt[3] + (np.asarray(row, np.float64) + 0.5) * gt[5])
 
 
-def read_dem(path, band=1):
-    """Read `band` of the raster at `path`; raise InputError when it cannot be triangulated."""
+def read_dem(path, band=1, window=None, header_only=False):
+    """Read `band` of the raster at `path`; raise InputError when it cannot be triangulated.
+
+    window: (row, col, rows, cols) of the north-up grid, to read only that part (a tile): its
+    geotransform starts there, its spacing is the whole DEM's, and it may be all nodata.
+    header_only: read no heights; z and valid are then zero-stride placeholders of the
+    DEM's shape (shape, post_xy and the rest hold)."""
     path = os.fspath(path)
     name = os.path.basename(path.rstrip("/\\")) or path
     ds, message = _quietly(gdal.OpenEx, path, gdal.OF_RASTER | gdal.OF_VERBOSE_ERROR)
@@ -70,7 +75,13 @@ def read_dem(path, band=1):
     if rows < 2 or cols < 2:
         raise InputError(f"{name} is {cols} x {rows} posts: no triangle can be made, "
                          "expected at least 2 rows and 2 columns")
-    check_memory(rows, cols, name)
+    if window is not None:
+        r0, c0, h, w = (int(v) for v in window)
+        if not (0 <= r0 and 0 <= c0 and h >= 1 and w >= 1 and r0 + h <= rows and c0 + w <= cols):
+            raise InputError(f"{name}: window {tuple(window)}: expected (row, col, rows, cols) inside the "
+                             f"{rows} x {cols} grid")
+    if not header_only:
+        check_memory(*((h, w) if window is not None else (rows, cols)), name)
     rb = ds.GetRasterBand(band)
     if gdal.DataTypeIsComplex(rb.DataType):
         raise InputError(f"{name}: band {band} is complex ({gdal.GetDataTypeName(rb.DataType)}): "
@@ -92,30 +103,19 @@ def read_dem(path, band=1):
     if gt[1] == 0 or gt[5] == 0:
         raise InputError(f"{name}: its geotransform has a zero post spacing ({gt[1]:g}, {gt[5]:g})")
 
-    raw, message = _quietly(rb.ReadAsArray)
-    if raw is None:
-        raise InputError(f"{name}: GDAL could not read band {band} ({message or 'read error'}): "
-                         "the file may be truncated or damaged")
     nodata = rb.GetNoDataValue()
-    valid = _not_nodata(raw, nodata)
-    if nodata is None:
-        warnings += _undeclared_voids(raw, name, band)
-    if not rb.GetMaskFlags() & (gdal.GMF_ALL_VALID | gdal.GMF_NODATA):
-        # An explicit mask band or alpha channel: GDAL already knows which posts are void.
-        mask, _ = _quietly(rb.GetMaskBand().ReadAsArray)
-        if mask is not None:
-            valid &= mask > 0
-    z = raw.astype(np.float64)
-    del raw
-    scale, offset = rb.GetScale(), rb.GetOffset()
-    if scale not in (None, 1.0) or offset not in (None, 0.0):
-        z *= 1.0 if scale is None else scale
-        z += 0.0 if offset is None else offset
-    valid &= ~np.isnan(z)
-    check_heights(z, valid, f"{name}: band {band}")
-    if not valid.any():
-        raise InputError(f"{name}: every post of band {band} is nodata"
-                         + (f" ({nodata:g})" if nodata is not None else "") + ": nothing to triangulate")
+    if header_only:
+        z = np.broadcast_to(np.float64(0.0), (rows, cols))
+        valid = np.broadcast_to(True, (rows, cols))
+    else:
+        # The window in the file's own orientation (flipped below as the whole grid is).
+        part = ()
+        if window is not None:
+            part = (c0 if gt[1] > 0 else cols - c0 - w, r0 if gt[5] < 0 else rows - r0 - h, w, h)
+        z, valid = _heights(rb, part, name, band, nodata, warnings)
+        if window is None and not valid.any():
+            raise InputError(f"{name}: every post of band {band} is nodata"
+                             + (f" ({nodata:g})" if nodata is not None else "") + ": nothing to triangulate")
 
     # South-up or east-to-west rasters are flipped so that the Hierarchy's
     # counter-clockwise triangles stay counter-clockwise on the map.
@@ -127,7 +127,8 @@ def read_dem(path, band=1):
         z, valid = z[:, ::-1], valid[:, ::-1]
         gt = (gt[0] + cols * gt[1], -gt[1], 0.0, gt[3], 0.0, gt[5])
         warnings.append("the raster runs east to west: columns were flipped so that column 0 is the western edge")
-    z, valid = np.ascontiguousarray(z), np.ascontiguousarray(valid)
+    if not header_only:
+        z, valid = np.ascontiguousarray(z), np.ascontiguousarray(valid)
 
     crs_wkt = ds.GetProjection() or ""
     srs = None
@@ -154,10 +155,37 @@ def read_dem(path, band=1):
     check_spacing(*spacing, name)
     if (rb.GetUnitType() or "").strip().lower() in _FEET:
         warnings.append("heights are in feet: tolerances and errors are in feet too")
+    if window is not None:  # the window's own origin; the spacing stays the whole DEM's
+        gt = (gt[0] + c0 * gt[1], gt[1], 0.0, gt[3] + r0 * gt[5], 0.0, gt[5])
 
     return Dem(z=z, valid=valid, geotransform=gt, crs_wkt=crs_wkt, spacing=tuple(map(float, spacing)),
                geographic=geographic, name=name, band=band,
                nodata=None if nodata is None else float(nodata), warnings=tuple(warnings))
+
+
+def _heights(rb, part, name, band, nodata, warnings):
+    """(z float64, valid) of the band, or of `part` (x, y, width, height) of it, as stored."""
+    raw, message = _quietly(rb.ReadAsArray, *part)
+    if raw is None:
+        raise InputError(f"{name}: GDAL could not read band {band} ({message or 'read error'}): "
+                         "the file may be truncated or damaged")
+    valid = _not_nodata(raw, nodata)
+    if nodata is None:
+        warnings += _undeclared_voids(raw, name, band)
+    if not rb.GetMaskFlags() & (gdal.GMF_ALL_VALID | gdal.GMF_NODATA):
+        # An explicit mask band or alpha channel: GDAL already knows which posts are void.
+        mask, _ = _quietly(rb.GetMaskBand().ReadAsArray, *part)
+        if mask is not None:
+            valid &= mask > 0
+    z = raw.astype(np.float64)
+    del raw
+    scale, offset = rb.GetScale(), rb.GetOffset()
+    if scale not in (None, 1.0) or offset not in (None, 0.0):
+        z *= 1.0 if scale is None else scale
+        z += 0.0 if offset is None else offset
+    valid &= ~np.isnan(z)
+    check_heights(z, valid, f"{name}: band {band}")
+    return z, valid
 
 
 def _quietly(fn, *args):

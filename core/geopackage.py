@@ -48,7 +48,10 @@ _HEADER_FIELDS = (("origin_x", ogr.OFTReal), ("origin_y", ogr.OFTReal), ("spacin
                   ("spacing_y", ogr.OFTReal), ("rows", ogr.OFTInteger), ("cols", ogr.OFTInteger),
                   ("z_min", ogr.OFTReal), ("z_max", ogr.OFTReal), ("n_levels", ogr.OFTInteger),
                   ("crs", ogr.OFTString), ("method", ogr.OFTString), ("options", ogr.OFTString),
-                  ("source", ogr.OFTString), ("band", ogr.OFTInteger), ("version", ogr.OFTString))
+                  ("source", ogr.OFTString), ("band", ogr.OFTInteger), ("version", ogr.OFTString),
+                  ("tile_size", ogr.OFTInteger))
+# A tiled run's triangles also record their tile (merge.py), numbered row by row from 0.
+_TILE_FIELD = (("tile", ogr.OFTInteger),)
 # QGIS's own layer_styles schema (QgsOgrProviderMetadata::saveStyle): QGIS applies the
 # row with useAsDefault = 1 when it opens the layer.
 _STYLE_FIELDS = (("f_table_catalog", ogr.OFTString, 256), ("f_table_schema", ogr.OFTString, 256),
@@ -82,7 +85,8 @@ def write_geopackage(path, hierarchy, dem, *, progress=None, is_cancelled=None, 
     log = log or (lambda message: None)
     target = os.path.abspath(os.fspath(path))
     check_output_path(target)
-    _check_hierarchy(hierarchy, dem)
+    if isinstance(hierarchy, Hierarchy):  # a merged one is checked as its tiles are merged
+        _check_hierarchy(hierarchy, dem)
     styles = _default_styles() if styles is None else dict(styles)
     with written_atomically(target, log) as part:
         if is_cancelled():
@@ -170,6 +174,8 @@ class _Writer:
         self.tmp, self.h, self.dem, self.styles = tmp, hierarchy, dem, styles
         self.progress, self.is_cancelled = progress, is_cancelled
         self.layers = [f"level_{k}" for k in range(1, len(hierarchy.levels) + 1)]
+        self.tile_size = getattr(hierarchy, "tile_size", 0)
+        self.level_fields = _LEVEL_FIELDS + (_TILE_FIELD if self.tile_size else ())
         # tri_id: consecutive over the levels, from 1: offsets[k] + index + 1.
         self.offsets = np.concatenate([[0], np.cumsum([lv.n_triangles for lv in hierarchy.levels])]).astype(int)
         # Progress in rows: each is inserted, then indexed (_INDEX_SHARE of the work).
@@ -205,7 +211,7 @@ class _Writer:
                                      f"WHERE table_name IN ({marks})", tables))
             srs_id = [found[name] for name in tables]
             for k, level in enumerate(self.h.levels):
-                self._insert(con, self.layers[k], _LEVEL_FIELDS, self._level_rows(k, level, srs_id[k]),
+                self._insert(con, self.layers[k], self.level_fields, self._level_rows(k, level, srs_id[k]),
                              int(self.offsets[k]) + 1, level.n_triangles)
                 # "The children of triangle t" is then an indexed query (the paper keeps child pointers).
                 con.execute(f'CREATE INDEX "{self.layers[k]}_parent_id" ON "{self.layers[k]}" (parent_id)')
@@ -245,7 +251,7 @@ class _Writer:
         for k, level in enumerate(h.levels, 1):
             layer = _ogr_call(ds.CreateLayer, f"level_{k}", srs, ogr.wkbPolygon25D,
                               options + [f"DESCRIPTION=level {k} of {n}: tolerance {level.tolerance:g}"])
-            _add_fields(layer, _LEVEL_FIELDS)
+            _add_fields(layer, self.level_fields)
         layer = _ogr_call(ds.CreateLayer, "points", srs, ogr.wkbPoint25D,
                           options + ["DESCRIPTION=points of the triangulation; level L uses pt_id 1..n_points"])
         _add_fields(layer, _POINT_FIELDS)
@@ -272,7 +278,8 @@ class _Writer:
                              z_min=float(z.min()) if len(z) else None, z_max=float(z.max()) if len(z) else None,
                              n_levels=n, crs=dem.crs_wkt or "", method=str(h.method),
                              options=json.dumps(h.options, sort_keys=True, default=_json_default),
-                             source=dem.name, band=int(dem.band), version=plugin_version()))
+                             source=dem.name, band=int(dem.band), version=plugin_version(),
+                             tile_size=int(self.tile_size)))
         self._write_styles(ds)
 
     def _write_styles(self, ds):
@@ -350,23 +357,28 @@ class _Writer:
         first = int(self.offsets[k])
         above = int(self.offsets[k - 1]) if k else 0
         names = np.array(SPLIT_NAMES, dtype=object)
-        n = level.n_triangles
-        for start in range(0, n, CHUNK):
-            stop = min(start + CHUNK, n)
-            t = np.asarray(level.triangles[start:stop], np.int64)
-            x, y = self.x[t], self.y[t]
-            box = np.stack([x.min(1), x.max(1), y.min(1), y.max(1)], axis=1)
-            blobs = _triangle_blobs(x, y, self.z[t], srs_id)
-            ids = np.arange(first + start + 1, first + stop + 1).tolist()
-            parent = [None] * (stop - start) if k == 0 else _ids(level.parent[start:stop], above)
-            nbr = np.asarray(level.neighbours[start:stop])
-            v = (t + 1).T.tolist()
-            rows = zip(ids, blobs, ids, parent, _ids(nbr[:, 0], first), _ids(nbr[:, 1], first),
-                       _ids(nbr[:, 2], first), v[0], v[1], v[2],
-                       np.asarray(level.max_error[start:stop], np.float64).tolist(),
-                       np.asarray(level.sliver[start:stop], np.float64).tolist(),
-                       names[np.asarray(level.split[start:stop], np.intp)].tolist())
-            yield rows, box
+        done = 0
+        for piece in _pieces(level):
+            n = len(piece["triangles"])
+            for start in range(0, n, CHUNK):
+                stop = min(start + CHUNK, n)
+                t = np.asarray(piece["triangles"][start:stop], np.int64)
+                x, y = self.x[t], self.y[t]
+                box = np.stack([x.min(1), x.max(1), y.min(1), y.max(1)], axis=1)
+                blobs = _triangle_blobs(x, y, self.z[t], srs_id)
+                ids = np.arange(first + done + start + 1, first + done + stop + 1).tolist()
+                parent = [None] * (stop - start) if k == 0 else _ids(piece["parent"][start:stop], above)
+                nbr = np.asarray(piece["neighbours"][start:stop])
+                v = (t + 1).T.tolist()
+                columns = [ids, blobs, ids, parent, _ids(nbr[:, 0], first), _ids(nbr[:, 1], first),
+                           _ids(nbr[:, 2], first), v[0], v[1], v[2],
+                           np.asarray(piece["max_error"][start:stop], np.float64).tolist(),
+                           np.asarray(piece["sliver"][start:stop], np.float64).tolist(),
+                           names[np.asarray(piece["split"][start:stop], np.intp)].tolist()]
+                if self.tile_size:
+                    columns.append(piece["tile"][start:stop].tolist())
+                yield zip(*columns), box
+            done += n
 
     def _point_rows(self, srs_id):
         h = self.h
@@ -385,6 +397,15 @@ class _Writer:
 
 
 _INDEX_SHARE = 0.25  # building an R*tree in bulk costs about a quarter of inserting its rows (measured)
+
+
+def _pieces(level):
+    """A level's arrays in parts: a merged level's tile by tile, a Level's at once."""
+    if hasattr(level, "pieces"):
+        yield from level.pieces()
+    else:
+        yield {"triangles": level.triangles, "parent": level.parent, "neighbours": level.neighbours,
+               "max_error": level.max_error, "sliver": level.sliver, "split": level.split}
 
 
 def _bulk_rtree(con, rtree, first_id, boxes):

@@ -22,11 +22,12 @@ class Mesh:
 
     flips: Delaunay flips inside each parent after every pass (flips.py). The
     adaptive method also takes guard (thin triangles bisected, guard.py) and
-    worst_first (schedule.py)."""
+    worst_first (schedule.py). seams: a tile's seams.TileSeams, whose edges stay whole."""
 
     def __init__(self, grid, method, significance, fraction, centre, is_cancelled, flips=False, guard=False,
-                 worst_first=False):
+                 worst_first=False, seams=None):
         self.grid = grid
+        self.seams = seams
         self.defloriani = method == "defloriani"
         self.flips = flips
         self.guard = guard and not self.defloriani
@@ -124,6 +125,8 @@ class Mesh:
         z = g.z[post].copy()
         if filled.any():
             z[filled] = filled_heights(g, post[filled])
+            if self.seams is not None:
+                self.seams.fix_heights(post, z)
         self.add_points(points[:, 0], points[:, 1], z, filled)
         ids = self.add_triangles(len(triangles))
         self.V[ids] = triangles
@@ -167,6 +170,8 @@ class Mesh:
         exact = border | self.defloriani
         # Each shared edge is owned, for the RMSE, by the side that runs it "forward".
         R1, C1 = R[:, [1, 2, 0]], C[:, [1, 2, 0]]
+        if self.seams is not None:  # the tile across owns the other half of a seam
+            border = border & ~self.seams.on_seam(R, C)
         own = border | (R < R1) | ((R == R1) & (C < C1))
         return triangle_stats(self.grid, R, C, Z, exact, own, self.is_cancelled, full)
 
@@ -197,6 +202,10 @@ class Mesh:
         if self.levels_done:  # here, not at the end of the level above: the last level needs neither
             self.compact()
             self.begin_level()
+        if self.seams is not None:  # the level's seam vertices, as both tiles have them
+            fans = self.seams.insert(self, self.levels_done + 1)
+            if self.flips and len(fans):
+                flip(self, fans, tol, same_parent=not self.free, keep_failing=not cap)
         passes = created = 0
         candidates = self.live
         failing0 = None
@@ -315,6 +324,9 @@ class Mesh:
         in_pass = pos >= 0
         pos_s = np.maximum(pos, 0)
         border = s["nb"] < 0
+        if self.seams is not None:  # seam edges never split; their worst posts become centres
+            frozen = border & self.seams.on_seam(self.pr[self.V[ids]], self.pc[self.V[ids]])
+            border = border & ~frozen
         if self.defloriani:
             sig, sig_c = self._one_point(s, tol, allowed, in_pass, pos_s, border)
         else:
@@ -341,7 +353,7 @@ class Mesh:
         # A split point off the edge line bends the edge (the paper's "minor bend"); the
         # bend may leave the level's parent by less than one post spacing, no more.
         bent = sig & (w != 0)
-        rejected = np.zeros_like(sig)
+        rejected = np.zeros_like(sig) if self.seams is None else frozen & (E > tol)
         if bent.any() and not self.free:
             t, k = np.nonzero(bent & (w < 0))
             anc = self.anc[ids[t]]

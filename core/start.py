@@ -20,10 +20,17 @@ def grid_start(grid, cell):
     """(points (n, 2) row/col, triangles (m, 3) counter-clockwise): cells of `cell` posts
     along the axis of wider spacing, and as many along the other as make them square on
     the ground, each split along the diagonal from its top-left corner."""
-    rows, cols = grid.rows, grid.cols
-    side = cell * max(grid.dx, grid.dy)
-    row_lines = _lines(rows, side / grid.dy)
-    col_lines = _lines(cols, side / grid.dx)
+    return lattice(*start_lines(grid.rows, grid.cols, grid.dx, grid.dy, cell))
+
+
+def start_lines(rows, cols, dx, dy, cell):
+    """The rows and the columns of grid_start's cell corners."""
+    side = cell * max(dx, dy)
+    return _lines(rows, side / dy), _lines(cols, side / dx)
+
+
+def lattice(row_lines, col_lines):
+    """(points, triangles) of the cells between the given rows and columns, as grid_start."""
     nr, nc = len(row_lines), len(col_lines)
     r, c = np.meshgrid(row_lines, col_lines, indexing="ij")
     points = np.stack([r.ravel(), c.ravel()], 1).astype(np.int64)
@@ -41,22 +48,38 @@ def automatic_cell(grid, tolerance):
     as two triangles; 0 when no cell smaller than the DEM qualifies (start from the rectangle)."""
     z = grid.z.reshape(grid.rows, grid.cols)
     valid = grid.valid.reshape(grid.rows, grid.cols)
+    return choose_cell(grid.rows, grid.cols, grid.dx, grid.dy, tolerance,
+                       lambda row, n: (z[row:row + n], valid[row:row + n]))
+
+
+def choose_cell(rows, cols, dx, dy, tolerance, read):
+    """automatic_cell of a DEM read in strips: read(row, n) gives (z, valid) of rows row..row+n-1
+    (a tiled run never holds the whole DEM)."""
     for cell in LADDER:
-        sr, sc = (max(1, int(round(cell * max(grid.dx, grid.dy) / s))) for s in (grid.dy, grid.dx))
-        if sr >= grid.rows - 1 and sc >= grid.cols - 1:
+        sr, sc = (max(1, int(round(cell * max(dx, dy) / s))) for s in (dy, dx))
+        if sr >= rows - 1 and sc >= cols - 1:
             break
-        share = _flat_share(z, valid, sr, sc, tolerance)
-        if share is not None and share <= FLAT_SHARE:
+        ni = (rows - 1) // sr
+        per_strip = max(1, _STRIP_POSTS // (sr * cols))  # cell rows read at a time
+        flat = usable = 0
+        for i in range(0, ni, per_strip):
+            n = min(per_strip, ni - i)
+            f, u = _flat_counts(*read(i * sr, n * sr + 1), sr, sc, tolerance)
+            flat, usable = flat + f, usable + u
+        if usable and flat / usable <= FLAT_SHARE:
             return cell
     return 0
 
 
-def _flat_share(z, valid, sr, sc, tolerance):
-    """Share of the whole sr x sc cells (with valid corners and posts) whose two triangles
-    are within `tolerance` of every valid post; None when there is no such cell."""
+_STRIP_POSTS = 1 << 21
+
+
+def _flat_counts(z, valid, sr, sc, tolerance):
+    """(flat, usable): of the whole sr x sc cells with valid corners and posts, how many have
+    two triangles within `tolerance` of every valid post."""
     ni, nj = (z.shape[0] - 1) // sr, (z.shape[1] - 1) // sc
     if ni < 1 or nj < 1:
-        return None
+        return 0, 0
     corner = z[:ni * sr + 1:sr, :nj * sc + 1:sc]
     corner_ok = valid[:ni * sr + 1:sr, :nj * sc + 1:sc]
     tl, tr, bl, br = (corner[a:a + ni, b:b + nj, None, None].transpose(0, 2, 1, 3)
@@ -71,9 +94,7 @@ def _flat_share(z, valid, sr, sc, tolerance):
         error = np.where(inside, np.abs(block - surface), 0.0).max(axis=(1, 3))
     usable = corner_ok[:-1, :-1] & corner_ok[1:, :-1] & corner_ok[:-1, 1:] & corner_ok[1:, 1:] \
         & inside.any(axis=(1, 3))
-    if not usable.any():
-        return None
-    return float((error[usable] <= tolerance).mean())
+    return int((error[usable] <= tolerance).sum()), int(usable.sum())
 
 
 def _lines(n, step):

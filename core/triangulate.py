@@ -16,7 +16,7 @@ from .inputs import checked_grid, initial_triangulation, parse_caps, parse_toler
 from .geometry import sliver
 from .mesh import Mesh
 from .raster_stats import Grid
-from .start import automatic_cell, grid_start
+from .start import automatic_cell, grid_start, lattice
 
 METHODS = ("adaptive", "defloriani")
 SIGNIFICANCE = ("tolerance", "percent")
@@ -27,7 +27,7 @@ STARTS = ("grid", "rectangle")
 def build_hierarchy(z, valid=None, spacing=(1.0, 1.0), tolerances=(10.0,), *, method="adaptive",
                     significance="tolerance", percent=75.0, centre="edge", max_triangles=0,
                     start="grid", cell=0, flips=True, guard=True, worst_first=True, initial=None,
-                    progress=None, is_cancelled=None, on_level=None):
+                    progress=None, is_cancelled=None, on_level=None, seams=None):
     """Triangulate an elevation grid into levels of detail, coarsest first.
 
     z: (rows, cols) heights; valid: same shape, False at nodata (NaN is always nodata).
@@ -53,8 +53,61 @@ def build_hierarchy(z, valid=None, spacing=(1.0, 1.0), tolerances=(10.0,), *, me
     on_level(number, summary), optional, is called as each level is done, with its number
     (1-based) and a dict of tolerance, triangles, error, met, passes (triangles: those
     holding a valid post; the tree may keep a few more).
+
+    seams: for one tile of a tiled run (tiles.py), a seams.TileSeams whose border vertices the
+    levels keep; it receives each level's error sums (seams.sums) for the merged RMSE.
     """
     z, valid, spacing = checked_grid(z, valid, spacing)
+    tolerances, percent, caps = check_options(tolerances, method, significance, percent, centre, max_triangles,
+                                              start, cell, flips, guard, worst_first)
+    grid = Grid(z, valid, spacing)
+    if seams is not None:  # a tile: its start's lines come from the whole DEM's
+        points, triangles = lattice(*seams.lines)
+        start, cell = ("grid", seams.cell) if seams.cell else ("rectangle", 0)
+    elif initial is not None:
+        points, triangles = initial_triangulation(grid, initial)
+        start, cell = "given", 0
+    else:
+        # cell 0: the rectangle (asked for, or the DEM is flat at every cell size)
+        cell = 0 if start == "rectangle" else int(cell) or automatic_cell(grid, tolerances[0])
+        points, triangles = grid_start(grid, cell) if cell else initial_triangulation(grid, None)
+    start_triangles = len(triangles)
+    if seams is not None and any(caps):
+        raise InputError("max_triangles: a cap counts a whole level, expected 0 (no cap) with tiles")
+    for cap in caps:
+        if 0 < cap < start_triangles:
+            raise InputError(
+                f"max_triangles: the start has {start_triangles} triangles (level 1 cannot have fewer): expected "
+                f"0 (no cap) or at least {start_triangles}, got {cap}" + (
+                    f"; a larger cell (cell={cell}) or start='rectangle' starts with fewer" if cell else ""))
+    options = {"max_triangles": caps[0] if len(set(caps)) == 1 else list(caps), "start": start, "cell": cell,
+               "flips": bool(flips)}
+    if method == "adaptive":
+        options.update(significance=significance, percent=percent, centre=centre, guard=bool(guard),
+                       worst_first=bool(worst_first))
+    mesh = Mesh(grid, method, significance, percent / 100.0, centre, is_cancelled, flips=bool(flips),
+                guard=bool(guard), worst_first=bool(worst_first), seams=seams)
+    mesh.start(points, triangles)
+    raw = []
+    for i, tol in enumerate(tolerances):
+        def level_progress(f, i=i):
+            if progress is not None:
+                progress(min(1.0, (i + f) / len(tolerances)))
+        raw.append(mesh.refine(tol, caps[i], level_progress))
+        if on_level is not None:
+            r = raw[-1]
+            on_level(i + 1, {"tolerance": tol, "triangles": int(r["valid"].sum()), "met": bool(r["met"]),
+                             "error": float(r["max_error"].max(initial=0.0)), "passes": int(r["passes"])})
+    mesh.release_triangles()  # the levels are in `raw` now
+    hierarchy = _assemble(mesh, raw, method, options, mesh.check_cancel)
+    if progress is not None:
+        progress(1.0)
+    return hierarchy
+
+
+def check_options(tolerances, method, significance, percent, centre, max_triangles, start, cell, flips, guard,
+                  worst_first):
+    """The options of build_hierarchy checked before any work: (tolerances, percent, caps)."""
     tolerances = parse_tolerances(tolerances)
     if method not in METHODS:
         raise InputError(f"method: expected one of {METHODS}, got {method!r}")
@@ -78,44 +131,7 @@ def build_hierarchy(z, valid=None, spacing=(1.0, 1.0), tolerances=(10.0,), *, me
         if not isinstance(value, (bool, np.bool_)):
             raise InputError(f"{name}: expected True or False, got {value!r}")
 
-    grid = Grid(z, valid, spacing)
-    if initial is not None:
-        points, triangles = initial_triangulation(grid, initial)
-        start, cell = "given", 0
-    else:
-        # cell 0: the rectangle (asked for, or the DEM is flat at every cell size)
-        cell = 0 if start == "rectangle" else int(cell) or automatic_cell(grid, tolerances[0])
-        points, triangles = grid_start(grid, cell) if cell else initial_triangulation(grid, None)
-    start_triangles = len(triangles)
-    for cap in caps:
-        if 0 < cap < start_triangles:
-            raise InputError(
-                f"max_triangles: the start has {start_triangles} triangles (level 1 cannot have fewer): expected "
-                f"0 (no cap) or at least {start_triangles}, got {cap}" + (
-                    f"; a larger cell (cell={cell}) or start='rectangle' starts with fewer" if cell else ""))
-    options = {"max_triangles": caps[0] if len(set(caps)) == 1 else list(caps), "start": start, "cell": cell,
-               "flips": bool(flips)}
-    if method == "adaptive":
-        options.update(significance=significance, percent=percent, centre=centre, guard=bool(guard),
-                       worst_first=bool(worst_first))
-    mesh = Mesh(grid, method, significance, percent / 100.0, centre, is_cancelled, flips=bool(flips),
-                guard=bool(guard), worst_first=bool(worst_first))
-    mesh.start(points, triangles)
-    raw = []
-    for i, tol in enumerate(tolerances):
-        def level_progress(f, i=i):
-            if progress is not None:
-                progress(min(1.0, (i + f) / len(tolerances)))
-        raw.append(mesh.refine(tol, caps[i], level_progress))
-        if on_level is not None:
-            r = raw[-1]
-            on_level(i + 1, {"tolerance": tol, "triangles": int(r["valid"].sum()), "met": bool(r["met"]),
-                             "error": float(r["max_error"].max(initial=0.0)), "passes": int(r["passes"])})
-    mesh.release_triangles()  # the levels are in `raw` now
-    hierarchy = _assemble(mesh, raw, method, options, mesh.check_cancel)
-    if progress is not None:
-        progress(1.0)
-    return hierarchy
+    return tolerances, percent, caps
 
 
 def _assemble(mesh, raw, method, options, check_cancel):
@@ -145,6 +161,8 @@ def _assemble(mesh, raw, method, options, check_cancel):
         vertex = np.zeros(mesh.n_points, bool)
         vertex[r["V"]] = True
         counted = r["cnt"] + int((vertex & ~mesh.pfilled[:mesh.n_points]).sum())
+        if mesh.seams is not None:  # the merge counts the vertices once over all tiles
+            mesh.seams.sums.append((float(r["sse"]), int(r["cnt"])))
         max_error = r["max_error"][idx]
         levels.append(H.Level(
             tolerance=float(r["tolerance"]),

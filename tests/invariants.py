@@ -235,7 +235,9 @@ def check_parents(h, upper, level, where):
             best = np.minimum(best, np.hypot(x - t * ex, y - t * ey))
         d = np.where(inside, 0.0, best)
         worst = max(worst, d.max(initial=0))
-    assert worst <= near, f"{where}: a child vertex lies {worst:.3f} outside its parent (> one spacing {near})"
+    # Exactly one spacing is allowed; hypot may round it a few ulps above.
+    assert worst <= near * (1 + 1e-12), \
+        f"{where}: a child vertex lies {worst:.3f} outside its parent (> one spacing {near})"
 
 
 def check_tin(point_row, point_col, point_z, triangles, z, valid, tolerance, where="tin"):

@@ -9,7 +9,7 @@ import pytest
 from plugin_env import ALGORITHM, REPO, SAMPLE_DEM, gpkg_tables, query, real_dem
 
 PARAMETERS = ("INPUT", "BAND", "TOLERANCES", "METHOD", "SIGNIFICANCE", "PERCENT", "CENTER", "MAX_TRIANGLES",
-              "START", "CELL", "FLIPS", "GUARD", "WORST_FIRST", "OUTPUT")
+              "START", "CELL", "FLIPS", "GUARD", "WORST_FIRST", "TILE_SIZE", "WORKERS", "OUTPUT")
 
 
 def assert_written(path, levels):

@@ -7,7 +7,7 @@ throwaway profile.
 
     toolbox_run.py SPEC
 
-SPEC is JSON: {"parameters": {...}, "load": true|false, "cancel": false, "via": "run" | "processing.run",
+SPEC is JSON: {"parameters": {...}, "load": true|false, "cancel": false, "cancel_at": percent, "via": "run" | "processing.run",
 "algorithm": "aht:hierarchicaltin" (the default) or another of the provider's}.
 "load" wraps OUTPUT as the dialog does when "Open output file after running algorithm" is ticked
 (a QgsProcessingOutputLayerDefinition whose destinationProject is the project); OUTPUT
@@ -92,6 +92,8 @@ def main(spec):
     feedback = RecordingFeedback()
     if spec.get("cancel"):
         feedback.cancel()
+    if spec.get("cancel_at"):  # cancel mid-run, once the bar reaches this percentage
+        feedback.progressChanged.connect(lambda percent: percent >= spec["cancel_at"] and feedback.cancel())
     parameters = dict(spec["parameters"])
     if spec.get("load"):
         parameters["OUTPUT"] = QgsProcessingOutputLayerDefinition(parameters["OUTPUT"], project)

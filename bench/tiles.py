@@ -1,0 +1,194 @@
+# SPDX-License-Identifier: GPL-2.0-or-later
+"""Tiled runs on the Borneo strip: memory over all processes, time with 1 and 2 workers, what the
+seams cost in triangles against the untiled run, the same output every way, and growth with size.
+
+python3 -m bench.tiles [--tile-size T] [--quick]
+"""
+import argparse
+import hashlib
+import math
+import os
+import sqlite3
+import subprocess
+import sys
+import tempfile
+import time
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+BORNEO = os.path.join(REPO, "..", "shared", "dem", "borneo")
+TOLERANCES = (80, 40, 20, 10, 5)
+TILE_SIZE = 601
+TARGET_MB, TARGET_SPEEDUP, TARGET_TRIANGLES, TARGET_EXPONENT = 1500, 0.6, 0.03, 1.1
+
+
+def borneo_vrt(work, n_tiles=7):
+    """A VRT of the first n_tiles tiles of the strip (west to east)."""
+    names = sorted(f for f in os.listdir(BORNEO) if f.endswith(".hgt"))[:n_tiles]
+    vrt = os.path.join(work, f"borneo_{n_tiles}.vrt")
+    subprocess.run(["gdalbuildvrt", "-q", vrt] + [os.path.join(BORNEO, n) for n in names], check=True,
+                   stdin=subprocess.DEVNULL)
+    return vrt
+
+
+def timed_tree(command, env=None):
+    """(seconds, peak MB summed over the process and all its descendants) of a command run to its end.
+
+    Each process's VmHWM is read while it lives (it never falls); the sum counts every process's own
+    peak, whenever it came, so it is at least the true peak of the whole."""
+    with tempfile.TemporaryFile("w+") as stderr:
+        start = time.perf_counter()
+        process = subprocess.Popen(command, cwd=REPO, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                   stderr=stderr, text=True)
+        peaks = {}
+        while process.poll() is None:
+            for pid in _tree(process.pid):
+                try:
+                    with open(f"/proc/{pid}/status") as status:
+                        kb = next(int(line.split()[1]) for line in status if line.startswith("VmHWM"))
+                    peaks[pid] = max(peaks.get(pid, 0), kb)
+                except (OSError, StopIteration):
+                    pass
+            time.sleep(0.05)
+        seconds = time.perf_counter() - start
+        stderr.seek(0)
+        errors = stderr.read()
+    if process.returncode:
+        raise RuntimeError(f"{command[0]} failed ({process.returncode}): {errors.strip()[-800:]}")
+    return seconds, sum(peaks.values()) / 1024, len(peaks)
+
+
+def _tree(root):
+    children = {}
+    for name in os.listdir("/proc"):
+        if name.isdigit():
+            try:
+                with open(f"/proc/{name}/stat") as f:
+                    parent = int(f.read().rsplit(")", 1)[1].split()[1])
+                children.setdefault(parent, []).append(int(name))
+            except (OSError, ValueError, IndexError):
+                pass
+    found, todo = [], [root]
+    while todo:
+        pid = todo.pop()
+        found.append(pid)
+        todo.extend(children.get(pid, ()))
+    return found
+
+
+def run_cli(dem, out, extra=()):
+    command = [sys.executable, "-m", "core", dem, out, "--tolerances", ",".join(map(str, TOLERANCES)), "-q",
+               *extra]
+    return timed_tree(command, dict(os.environ, GDAL_PAM_ENABLED="NO"))
+
+
+def level_counts(path):
+    con = sqlite3.connect(path)
+    try:
+        return [n for (n,) in con.execute("SELECT n_triangles FROM levels ORDER BY level")]
+    finally:
+        con.close()
+
+
+def content_digest(path):
+    """A digest of every level's and the points' rows (the file's bytes hold a timestamp)."""
+    con = sqlite3.connect(path)
+    digest = hashlib.sha256()
+    try:
+        tables = [n for (n,) in con.execute("SELECT table_name FROM gpkg_contents WHERE table_name LIKE 'level_%' "
+                                            "OR table_name = 'points' ORDER BY table_name")]
+        for table in tables:
+            for row in con.execute(f'SELECT * FROM "{table}" ORDER BY fid'):
+                digest.update(repr(row).encode())
+    finally:
+        con.close()
+    return digest.hexdigest()
+
+
+def on_cluster(dem, out, tile_size):
+    """The same run through a 2-worker LocalCluster (no network beyond this machine)."""
+    code = ("import sys\nfrom distributed import LocalCluster\nfrom core.__main__ import main\n"
+            "if __name__ == '__main__':\n"
+            "    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as c:\n"
+            f"        sys.exit(main([{dem!r}, {out!r}, '--tolerances', {','.join(map(str, TOLERANCES))!r}, '-q', "
+            f"'--tile-size', '{tile_size}', '--scheduler', c.scheduler_address]))\n")
+    script = os.path.join(os.path.dirname(out), "cluster_run.py")
+    with open(script, "w") as f:
+        f.write(code)
+    return timed_tree([sys.executable, script], dict(os.environ, GDAL_PAM_ENABLED="NO",
+                                                     PYTHONPATH=REPO))
+
+
+def fit_exponent(sizes, values):
+    lx = [math.log(s) for s in sizes]
+    ly = [math.log(v) for v in values]
+    mx, my = sum(lx) / len(lx), sum(ly) / len(ly)
+    return sum((a - mx) * (b - my) for a, b in zip(lx, ly)) / sum((a - mx) ** 2 for a in lx)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(prog="python3 -m bench.tiles")
+    parser.add_argument("--tile-size", type=int, default=TILE_SIZE)
+    parser.add_argument("--quick", action="store_true", help="2 tiles of the strip, no growth table")
+    args = parser.parse_args(argv)
+    lines = []
+
+    def say(line=""):
+        print(line, flush=True)
+        lines.append(line)
+
+    with tempfile.TemporaryDirectory(dir=os.path.join(REPO, "build")) as work:
+        n_tiles = 2 if args.quick else 7
+        dem = borneo_vrt(work, n_tiles)
+        T = args.tile_size
+        say(f"Borneo strip, {n_tiles} SRTM3 tiles (1201 x {1200 * n_tiles + 1} posts), "
+            f"{'/'.join(map(str, TOLERANCES))} m, tiles of {T} posts")
+        untiled = os.path.join(work, "untiled.gpkg")
+        s0, m0, _ = run_cli(dem, untiled)
+        say(f"untiled:               {s0:7.1f} s  {m0:7.0f} MB")
+        one = os.path.join(work, "one.gpkg")
+        s1, m1, p1 = run_cli(dem, one, ["--tile-size", str(T), "--workers", "1"])
+        say(f"tiled, 1 worker:       {s1:7.1f} s  {m1:7.0f} MB  ({p1} processes)")
+        two = os.path.join(work, "two.gpkg")
+        s2, m2, p2 = run_cli(dem, two, ["--tile-size", str(T), "--workers", "2"])
+        say(f"tiled, 2 workers:      {s2:7.1f} s  {m2:7.0f} MB  ({p2} processes)")
+        cluster = os.path.join(work, "cluster.gpkg")
+        s3, m3, p3 = on_cluster(dem, cluster, T)
+        say(f"tiled, 2-worker LocalCluster: {s3:7.1f} s  {m3:7.0f} MB  ({p3} processes, the scheduler's included)")
+        say()
+        worst_mb = max(m1, m2)
+        say(f"peak memory, summed over processes: {worst_mb:.0f} MB (target <= {TARGET_MB}): "
+            f"{'met' if worst_mb <= TARGET_MB else 'NOT met'}")
+        say(f"2 workers / 1 worker: {s2 / s1:.2f} (target <= {TARGET_SPEEDUP}): "
+            f"{'met' if s2 / s1 <= TARGET_SPEEDUP else 'NOT met'}")
+        a, b = level_counts(untiled), level_counts(one)
+        ratios = [y / x for x, y in zip(a, b)]
+        say("triangles, tiled / untiled, per level: " + ", ".join(f"{r:.3f}" for r in ratios)
+            + f" (target within {TARGET_TRIANGLES:.0%}): "
+            + ("met" if all(abs(r - 1) <= TARGET_TRIANGLES for r in ratios) else "NOT met"))
+        say("untiled triangles per level: " + ", ".join(map(str, a)))
+        runs = (("1 worker", one), ("2 workers", two), ("LocalCluster", cluster))
+        digests = {name: content_digest(p) for name, p in runs}
+        same = len(set(digests.values())) == 1
+        say(f"same output with 1 worker, 2 workers and the LocalCluster: {'yes' if same else 'NO'} "
+            f"({next(iter(digests.values()))[:12]})")
+        if not args.quick:
+            say()
+            say("growth, tiled with 2 workers: tiles of the strip, posts, seconds, MB summed")
+            sizes, times, mems = [], [], []
+            for n in (1, 2, 4, 7):
+                path = dem if n == 7 else borneo_vrt(work, n)
+                if n == 7:
+                    s, m = s2, m2
+                else:
+                    s, m, _ = run_cli(path, os.path.join(work, f"g{n}.gpkg"), ["--tile-size", str(T), "--workers", "2"])
+                posts = 1201 * (1200 * n + 1)
+                sizes.append(posts), times.append(s), mems.append(m)
+                say(f"  {n} tiles  {posts:>10,d} posts  {s:7.1f} s  {m:7.0f} MB")
+            e_t, e_m = fit_exponent(sizes, times), fit_exponent(sizes, mems)
+            say(f"growth exponent: time {e_t:.2f}, memory {e_m:.2f} (target <= {TARGET_EXPONENT}): "
+                f"{'met' if max(e_t, e_m) <= TARGET_EXPONENT else 'NOT met'}")
+    return lines
+
+
+if __name__ == "__main__":
+    main()

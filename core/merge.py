@@ -1,0 +1,191 @@
+# SPDX-License-Identifier: GPL-2.0-or-later
+"""The tiles' hierarchies joined into one, without holding all of it at once.
+
+A first scan reads each tile's result once and keeps only what is small: its points,
+its triangle counts and its border edges. Points shared by two tiles (their seams) are
+one point, at the first level either tile uses it; points are ordered by level over
+the whole DEM. Triangles are numbered tile after tile within each level, and border
+edges with the same two ends in two tiles are linked as neighbours. The writer then
+takes each level tile by tile (MergedLevel.pieces), so that one tile's level is in memory
+at a time.
+"""
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import Cancelled
+from .hierarchy import Hierarchy, Level
+
+
+@dataclass(frozen=True, eq=False)
+class MergedLevel:
+    """A level's figures, as Level has them; its arrays come from pieces()."""
+
+    tolerance: float
+    n_triangles: int
+    n_points: int
+    error: float
+    rmse: float
+    met: bool
+    mean_children: float
+    mean_sliver: float
+    passes: int
+    created: int
+    source: object = field(repr=False, default=None)
+    k: int = 0
+
+    def pieces(self):
+        """Per tile: dict of triangles (point ids), parent (index in the level above), neighbours
+        (index in this level, -1: none), max_error, split, sliver and tile (the tile's number)."""
+        return self.source.pieces(self.k)
+
+
+@dataclass(frozen=True, eq=False)
+class MergedHierarchy:
+    """Hierarchy's fields, the levels being MergedLevel."""
+
+    shape: tuple
+    spacing: tuple
+    point_row: np.ndarray
+    point_col: np.ndarray
+    point_z: np.ndarray
+    point_level: np.ndarray
+    point_filled: np.ndarray
+    levels: tuple
+    method: str
+    options: dict
+    tile_size: int
+    initial_triangles: int = 0
+
+    @property
+    def n_points(self):
+        return len(self.point_row)
+
+    def to_hierarchy(self):
+        """The whole merged Hierarchy in memory (for checks and small DEMs)."""
+        levels = []
+        for lv in self.levels:
+            parts = list(lv.pieces())
+            cat = {name: np.concatenate([p[name] for p in parts]) if parts else None
+                   for name in ("triangles", "parent", "neighbours", "max_error", "split", "sliver")}
+            levels.append(Level(tolerance=lv.tolerance, triangles=cat["triangles"], parent=cat["parent"],
+                                neighbours=cat["neighbours"], max_error=cat["max_error"], split=cat["split"],
+                                sliver=cat["sliver"], n_points=lv.n_points, error=lv.error, rmse=lv.rmse,
+                                met=lv.met, mean_children=lv.mean_children, passes=lv.passes, created=lv.created))
+        return Hierarchy(shape=self.shape, spacing=self.spacing, point_row=self.point_row, point_col=self.point_col,
+                         point_z=self.point_z, point_level=self.point_level, point_filled=self.point_filled,
+                         levels=tuple(levels), method=self.method, options=dict(self.options))
+
+
+class _Tiles:
+    """The scan's results and the tile loader: load(i) gives tile i's result arrays."""
+
+    def __init__(self, load, n_tiles, cols, n_levels):
+        self.load, self.n_tiles, self.cols = load, n_tiles, cols
+        self.maps = [None] * n_tiles       # tile point -> merged point id
+        self.counts = np.zeros((n_levels, n_tiles), np.int64)
+        self.links = [dict() for _ in range(n_levels)]  # level -> tile -> (triangle, edge, merged neighbour)
+
+    def offsets(self, k):
+        return np.concatenate([[0], np.cumsum(self.counts[k - 1])])
+
+    def pieces(self, k):
+        here, above = self.offsets(k), self.offsets(k - 1) if k > 1 else None
+        for i in range(self.n_tiles):
+            if not self.counts[k - 1, i]:
+                continue
+            a = self.load(i)
+            ids = self.maps[i]
+            n = a[f"neighbours_{k}"].astype(np.int64)
+            nb = np.where(n >= 0, n + here[i], -1)
+            if i in self.links[k - 1]:
+                t, e, other = self.links[k - 1][i]
+                nb[t, e] = other
+            parent = a[f"parent_{k}"].astype(np.int64)
+            yield {"triangles": ids[a[f"triangles_{k}"]], "parent": parent + above[i] if k > 1 else parent,
+                   "neighbours": nb, "max_error": a[f"max_error_{k}"], "split": a[f"split_{k}"],
+                   "sliver": a[f"sliver_{k}"], "tile": np.full(len(parent), i, np.int32)}
+
+
+def merge_tiles(load, n_tiles, shape, spacing, tolerances, method, options, tile_size, is_cancelled=None):
+    """One MergedHierarchy from the results of tiles 0..n_tiles-1; load(i) returns tile i's arrays
+    (tiles.TileResult.arrays), and is called again for each level the writer takes."""
+    check = is_cancelled or (lambda: False)
+    rows, cols = shape
+    n_levels = len(tolerances)
+    tiles = _Tiles(load, n_tiles, cols, n_levels)
+    posts, levels, zs, filled = [], [], [], []
+    border = [[] for _ in range(n_levels)]  # per level: (tile, triangle, edge, key)
+    sums = {name: np.zeros(n_levels) for name in ("sse", "cnt", "sliver", "created")}
+    error, met, passes = np.zeros(n_levels), np.ones(n_levels, bool), np.zeros(n_levels, np.int64)
+    for i in range(n_tiles):
+        if check():
+            raise Cancelled()
+        a = load(i)
+        post = a["point_row"].astype(np.int64) * cols + a["point_col"]
+        posts.append(post)
+        levels.append(a["point_level"])
+        zs.append(a["point_z"])
+        filled.append(a["point_filled"])
+        tiles.counts[:, i] = a["n_triangles"]
+        error = np.maximum(error, a["error"])
+        met &= a["met"]
+        passes = np.maximum(passes, a["passes"])
+        for name in ("sse", "cnt", "created"):
+            sums[name] += a[name]
+        for k in range(1, n_levels + 1):
+            sums["sliver"][k - 1] += float(a[f"sliver_{k}"].sum())
+            t, e = np.nonzero(a[f"neighbours_{k}"] < 0)
+            tri = a[f"triangles_{k}"]
+            u, v = post[tri[t, e]], post[tri[t, (e + 1) % 3]]
+            border[k - 1].append((np.full(len(t), i), t, e, np.minimum(u, v) * (rows * cols) + np.maximum(u, v)))
+
+    # Points: a seam's points are in both tiles; each is one point, at its first level.
+    post, level = np.concatenate(posts), np.concatenate(levels)
+    z, fill = np.concatenate(zs), np.concatenate(filled)
+    order = np.lexsort((level, post))
+    first = order[np.r_[True, post[order][1:] != post[order][:-1]]] if len(order) else order
+    unique_post = post[first]  # sorted
+    final = np.lexsort((unique_post, level[first]))  # by level, then post: the same for any tiling run
+    merged_id = np.empty(len(first), np.int64)
+    merged_id[final] = np.arange(len(first))
+    for i, p in enumerate(posts):
+        tiles.maps[i] = merged_id[np.searchsorted(unique_post, p)]
+    take = first[final]
+    point_level = level[take].astype(np.int16)
+    point_filled = fill[take].astype(bool)
+
+    # Neighbours across seams: border edges with the same ends in two tiles.
+    for k in range(1, n_levels + 1):
+        if not border[k - 1]:
+            continue
+        tile, t, e, key = (np.concatenate(x) for x in zip(*border[k - 1]))
+        off = tiles.offsets(k)
+        order = np.argsort(key, kind="stable")
+        pair = np.flatnonzero(key[order][1:] == key[order][:-1])
+        a, b = order[pair], order[pair + 1]
+        found = {}
+        for x, y in ((a, b), (b, a)):
+            for i in np.unique(tile[x]):
+                sel = tile[x] == i
+                found.setdefault(int(i), []).append((t[x][sel], e[x][sel], off[tile[y][sel]] + t[y][sel]))
+        tiles.links[k - 1] = {i: tuple(np.concatenate(parts) for parts in zip(*v)) for i, v in found.items()}
+
+    counts = tiles.counts.sum(axis=1)
+    merged_levels = []
+    valid_points = ~point_filled
+    for k in range(1, n_levels + 1):
+        n = int(counts[k - 1])
+        counted = sums["cnt"][k - 1] + int((valid_points & (point_level <= k)).sum())
+        merged_levels.append(MergedLevel(
+            tolerance=float(tolerances[k - 1]), n_triangles=n, n_points=int((point_level <= k).sum()),
+            error=float(error[k - 1]), rmse=math.sqrt(sums["sse"][k - 1] / counted) if counted else 0.0,
+            met=bool(met[k - 1]),
+            mean_children=n / int(counts[k - 2]) if k > 1 and counts[k - 2] else float("nan"),
+            mean_sliver=float(sums["sliver"][k - 1] / n) if n else 0.0, passes=int(passes[k - 1]),
+            created=int(sums["created"][k - 1]), source=tiles, k=k))
+    return MergedHierarchy(shape=tuple(shape), spacing=tuple(spacing), point_row=(unique_post[final] // cols)
+                           .astype(np.int32), point_col=(unique_post[final] % cols).astype(np.int32),
+                           point_z=z[take].astype(np.float64), point_level=point_level, point_filled=point_filled,
+                           levels=tuple(merged_levels), method=method, options=dict(options), tile_size=tile_size)

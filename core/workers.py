@@ -1,0 +1,157 @@
+# SPDX-License-Identifier: GPL-2.0-or-later
+"""Where the tiles run: in this process, in worker processes, or on a Dask cluster.
+
+Tiles are independent once their seams are fixed, so every way gives the same
+results; each result comes back to the caller (on_result) as its tile ends. A cancel
+or a failed tile stops the others: the workers ask a shared flag as the engine asks
+is_cancelled, and what is still queued is dropped.
+"""
+import concurrent.futures
+import multiprocessing
+import os
+import signal
+import sys
+import sysconfig
+import time
+import uuid
+
+from .errors import Cancelled, InputError
+
+_POLL = 0.1  # seconds between looks at the tiles and at the caller's cancel
+_REMOTE_ASK = 0.5  # seconds between a cluster worker's looks at the cancel flag (a scheduler round trip)
+
+
+def run_tasks(fn, tasks, *, workers=1, scheduler=None, is_cancelled=None, on_result=None):
+    """fn(task, is_cancelled) for every task; on_result(result) here, as each ends (in any order).
+
+    workers: processes on this machine (1: in this process; 0: one per core); scheduler: the
+    address of a dask.distributed scheduler (then workers is ignored)."""
+    is_cancelled = is_cancelled or (lambda: False)
+    on_result = on_result or (lambda result: None)
+    if scheduler:
+        return _on_cluster(fn, tasks, scheduler, is_cancelled, on_result)
+    workers = workers or os.cpu_count() or 1
+    if workers == 1 or len(tasks) <= 1:
+        for task in tasks:
+            if is_cancelled():
+                raise Cancelled()
+            on_result(fn(task, is_cancelled))
+        return
+    _in_processes(fn, tasks, min(workers, len(tasks)), is_cancelled, on_result)
+
+
+def check_workers(workers):
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 0:
+        raise InputError(f"workers: expected 0 (one per core) or a whole number of processes, got {workers!r}")
+    return workers
+
+
+# -- processes on this machine ---------------------------------------------------------------
+
+_stop = None  # in a worker process: the shared cancel flag
+
+
+def _start_worker(stop):
+    global _stop
+    _stop = stop
+    # Ctrl-C reaches the whole process group: the caller answers it and sets the flag.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _in_worker(fn, task):
+    return fn(task, _stop.is_set)
+
+
+def _in_processes(fn, tasks, workers, is_cancelled, on_result):
+    # Fresh interpreters (spawn), not forks of this process: a fork would inherit the caller's
+    # memory (QGIS's included) and its threads.
+    context = multiprocessing.get_context("spawn")
+    context.set_executable(python_executable())
+    stop = context.Event()
+    with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context, initializer=_start_worker,
+                                                initargs=(stop,)) as pool:
+        pending = {pool.submit(_in_worker, fn, task) for task in tasks}
+        try:
+            while pending:
+                done, pending = concurrent.futures.wait(pending, timeout=_POLL,
+                                                        return_when=concurrent.futures.FIRST_COMPLETED)
+                for future in done:
+                    on_result(future.result())
+                if is_cancelled():
+                    raise Cancelled()
+        except BaseException:
+            stop.set()
+            for future in pending:
+                future.cancel()
+            raise
+
+
+def python_executable():
+    """The Python that runs worker processes: this one, also inside QGIS, whose sys.executable is
+    QGIS itself and whose sys.exec_prefix may come from another Python on the PATH: the one is
+    found from where the running interpreter was built and where its standard library is."""
+    version = f"{sys.version_info.major}.{sys.version_info.minor}"
+    home = os.path.dirname(os.path.dirname(os.__file__))  # .../lib/python3.11 -> .../lib, or Python39\Lib
+    executable = os.path.realpath(sys.executable) if sys.executable else ""
+    mine = executable.startswith(os.path.realpath(os.path.dirname(home)) + os.sep) or sys.prefix != sys.base_prefix
+    if mine and os.path.basename(executable).lower().startswith("python"):  # a venv's python, too
+        return sys.executable
+    folders = [sysconfig.get_config_var("BINDIR") or "", os.path.join(os.path.dirname(home), "bin"), home]
+    for folder in folders:
+        for candidate in (f"python{version}", "python3", "python.exe", "python3.exe"):
+            path = os.path.join(folder, candidate)
+            if folder and os.path.isfile(path):
+                return path
+    raise InputError(f"workers: no Python {version} interpreter found in {', '.join(filter(None, folders))} to "
+                     "start worker processes: use one worker (WORKERS=1, --workers 1)")
+
+
+# -- a Dask cluster ----------------------------------------------------------------------------
+
+def _on_cluster(fn, tasks, address, is_cancelled, on_result):
+    try:
+        import distributed
+    except ImportError:
+        raise InputError("scheduler: running on a Dask cluster needs dask.distributed (Debian: "
+                         "apt install python3-distributed; elsewhere: pip install distributed)") from None
+    try:
+        client = distributed.Client(address, timeout="10s", set_as_default=False)
+    except (OSError, TimeoutError) as e:
+        raise InputError(f"scheduler: cannot reach the Dask scheduler at {address} ({e}): expected the "
+                         "address of a running dask.distributed scheduler, e.g. tcp://host:8786") from None
+    name = f"aht-cancel-{uuid.uuid4().hex}"
+    stop = distributed.Event(name, client=client)
+    try:
+        futures = [client.submit(_on_dask_worker, fn, task, name, key=f"aht-tile-{task.index}-{name}", pure=False)
+                   for task in tasks]
+        pending = set(futures)
+        try:
+            while pending:
+                for future in [f for f in pending if f.done()]:
+                    pending.discard(future)
+                    on_result(future.result())  # raises a worker's exception here
+                    future.release()
+                if is_cancelled():
+                    raise Cancelled()
+                if pending:
+                    time.sleep(_POLL)
+        except BaseException:
+            stop.set()
+            client.cancel(list(pending))
+            raise
+    finally:
+        client.close()
+
+
+def _on_dask_worker(fn, task, name):
+    import distributed
+
+    stop = distributed.Event(name)
+    last = [0.0, False]
+
+    def is_cancelled():
+        now = time.monotonic()
+        if now - last[0] > _REMOTE_ASK:
+            last[:] = [now, stop.is_set()]
+        return last[1]
+    return fn(task, is_cancelled)

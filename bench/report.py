@@ -20,7 +20,7 @@ from osgeo import gdal
 
 from core import build_hierarchy, read_dem, write_geopackage
 
-from . import anchors, end_to_end, lean, paper_tables, search, speed
+from . import anchors, end_to_end, lean, paper_tables, search, speed, tiles as tiles_bench
 from .common import DEM, WINDOWS, growth_exponent, median_time, window
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -70,6 +70,12 @@ def main(argv=None):
 
     say("writer throughput")
     doc.writer(writer_ratio(scale_path, (80, 40, 20, 10), repeat, work))
+
+    if smoke:
+        doc.add("## Tiles: the Borneo strip", "", "Left out of the smoke run (minutes of work).", "")
+    else:
+        say("tiles: the Borneo strip, 1 and 2 workers and a LocalCluster")
+        doc.tiles(tiles_bench.measure())
 
     say("plots")
     doc.plots(out, z, valid, spacing, scale_name)
@@ -407,6 +413,12 @@ class Document:
                  f"{w['repeat']} runs.", "")
 
     # -- plots -------------------------------------------------------------------
+    def tiles(self, lines):
+        self.add("## Tiles: the Borneo strip", "",
+                 "`bench/tiles.py`: the command line with `--tile-size`, `--workers 1` and `--workers 2`, and through "
+                 "a 2-worker `LocalCluster`; memory is each process's peak (VmHWM), summed over the run's processes. "
+                 "One run each (the targets are those of issue 14).", "", "```", *lines, "```", "")
+
     def plots(self, out, z, valid, spacing, name):
         from . import plots
 

@@ -130,16 +130,21 @@ def main(argv=None):
     parser.add_argument("--tile-size", type=int, default=TILE_SIZE)
     parser.add_argument("--quick", action="store_true", help="2 tiles of the strip, no growth table")
     args = parser.parse_args(argv)
+    return measure(args.tile_size, args.quick)
+
+
+def measure(T=TILE_SIZE, quick=False):
+    """The figures, as printed lines (also returned, for docs/benchmarks.md)."""
     lines = []
 
     def say(line=""):
         print(line, flush=True)
         lines.append(line)
 
+    os.makedirs(os.path.join(REPO, "build"), exist_ok=True)
     with tempfile.TemporaryDirectory(dir=os.path.join(REPO, "build")) as work:
-        n_tiles = 2 if args.quick else 7
+        n_tiles = 2 if quick else 7
         dem = borneo_vrt(work, n_tiles)
-        T = args.tile_size
         say(f"Borneo strip, {n_tiles} SRTM3 tiles (1201 x {1200 * n_tiles + 1} posts), "
             f"{'/'.join(map(str, TOLERANCES))} m, tiles of {T} posts")
         untiled = os.path.join(work, "untiled.gpkg")
@@ -171,7 +176,7 @@ def main(argv=None):
         same = len(set(digests.values())) == 1
         say(f"same output with 1 worker, 2 workers and the LocalCluster: {'yes' if same else 'NO'} "
             f"({next(iter(digests.values()))[:12]})")
-        if not args.quick:
+        if not quick:
             say()
             say("growth, tiled with 2 workers: tiles of the strip, posts, seconds, MB summed")
             sizes, times, mems = [], [], []

@@ -326,7 +326,8 @@ class _Writer:
         # plain sqlite3 lacks (R*tree): drop them, do their work in bulk, put them back.
         triggers = con.execute("SELECT name, sql FROM sqlite_master WHERE type = 'trigger' AND tbl_name = ?",
                                (table,)).fetchall()
-        boxes = np.empty((n, 4))
+        boxes = np.empty((n, 4), np.float32)  # as the R*tree stores them: half the memory of doubles
+        extent = [np.inf, -np.inf, np.inf, -np.inf]
         con.execute("BEGIN")
         for name, _ in triggers:
             con.execute(f'DROP TRIGGER "{name}"')
@@ -338,15 +339,17 @@ class _Writer:
             con.executemany(full, (values[i:i + step] for i in range(0, whole, step)))
             if whole < len(values):
                 con.execute(sql + ", ".join([row] * ((len(values) - whole) // width)), values[whole:])
-            boxes[done:done + len(box)] = box
+            boxes[done:done + len(box)] = _rtree_box(box)
+            if len(box):
+                extent = [min(extent[0], box[:, 0].min()), max(extent[1], box[:, 1].max()),
+                          min(extent[2], box[:, 2].min()), max(extent[3], box[:, 3].max())]
             done += len(box)
             self._tick(len(box))
         _bulk_rtree(con, f"rtree_{table}_{GEOMETRY_COLUMN}", first_id, boxes)
         self._tick(n * _INDEX_SHARE)
         for _, trigger in triggers:
             con.execute(trigger)
-        extent = ((float(boxes[:, 0].min()), float(boxes[:, 2].min()), float(boxes[:, 1].max()),
-                   float(boxes[:, 3].max())) if n else (None,) * 4)
+        extent = (float(extent[0]), float(extent[2]), float(extent[1]), float(extent[3])) if n else (None,) * 4
         con.execute("UPDATE gpkg_ogr_contents SET feature_count = ? WHERE lower(table_name) = lower(?)", (n, table))
         con.execute("UPDATE gpkg_contents SET min_x = ?, min_y = ?, max_x = ?, max_y = ?, "
                     "last_change = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') WHERE table_name = ?", (*extent, table))
@@ -408,16 +411,19 @@ def _pieces(level):
                "max_error": level.max_error, "sliver": level.sliver, "split": level.split}
 
 
+_JSON_PAIRS = 1 << 20
+
+
 def _bulk_rtree(con, rtree, first_id, boxes):
     """Fill the empty SQLite R*tree `rtree` with the entries first_id, first_id + 1, ... and their
-    boxes (minx, maxx, miny, maxy).
+    boxes (minx, maxx, miny, maxy, float32 as _rtree_box rounds them).
 
     SQLite inserts into an R*tree one entry at a time (~10 us each, most of the
     write); this packs the tree bottom-up instead (Sort-Tile-Recursive) and
     writes its three shadow tables directly, in SQLite's own format: node blobs
     of big-endian [depth (root only), cell count, cells of (i64 id, f32 box)],
     nodeno 1 the root; %_rowid maps an entry to its leaf, %_parent a node to its
-    parent. Boxes are rounded outwards to float32 exactly as SQLite rounds them.
+    parent.
     """
     n = len(boxes)
     if n == 0:
@@ -427,16 +433,7 @@ def _bulk_rtree(con, rtree, first_id, boxes):
     cell = np.dtype([("id", ">i8"), ("box", ">f4", 4)])
     node = np.dtype({"names": ["depth", "count", "cells"], "formats": [">u2", ">u2", (cell, per_node)],
                      "offsets": [0, 2, 4], "itemsize": node_size})
-    # SQLite's rtreeValueDown / rtreeValueUp, bit for bit: where float32 rounding moved a
-    # bound inwards, scale the double outwards by one float32 epsilon and round again.
-    towards, away = 1.0 - 2.0 ** -23, 1.0 + 2.0 ** -23
-    box = np.empty((n, 4), np.float32)
-    for j, down in enumerate((True, False, True, False)):
-        d = boxes[:, j]
-        f = d.astype(np.float32)
-        inwards = f > d if down else f < d
-        factor = np.where(d < 0, away, towards) if down else np.where(d < 0, towards, away)
-        box[:, j] = np.where(inwards, (d * factor).astype(np.float32), f)
+    box = boxes
 
     # Bottom-up: group each tier's entries into nodes, which are the entries of the tier above.
     tiers = []  # leaves first: (entries as 0-based numbers within their tier, in node order; boxes; nodes)
@@ -472,9 +469,27 @@ def _bulk_rtree(con, rtree, first_id, boxes):
                         zip(range(first[t], first[t] + nodes), _split(record)))
         owner = np.empty(len(entries), np.int64)
         owner[entries] = slot // per_node + first[t]
-        # One statement for all the pairs: json_each() is ~4x faster than executemany().
-        con.execute(f'INSERT INTO "{rtree}_{"rowid" if t == 0 else "parent"}" '
-                    f'SELECT key + ?, value FROM json_each(?)', (base, json.dumps(owner.tolist())))
+        # Few statements for all the pairs: json_each() is ~4x faster than executemany(); in parts of
+        # a million, so that the list and its text stay small.
+        for lo in range(0, len(owner), _JSON_PAIRS):
+            part = json.dumps(owner[lo:lo + _JSON_PAIRS].tolist())
+            con.execute(f'INSERT INTO "{rtree}_{"rowid" if t == 0 else "parent"}" '
+                        f'SELECT key + ?, value FROM json_each(?)', (base + lo, part))
+
+
+def _rtree_box(boxes):
+    """(n, 4) float64 boxes rounded outwards to float32 as SQLite's rtreeValueDown / rtreeValueUp do,
+    bit for bit: where float32 rounding moved a bound inwards, the double is scaled outwards by one
+    float32 epsilon and rounded again."""
+    towards, away = 1.0 - 2.0 ** -23, 1.0 + 2.0 ** -23
+    box = np.empty((len(boxes), 4), np.float32)
+    for j, down in enumerate((True, False, True, False)):
+        d = boxes[:, j]
+        f = d.astype(np.float32)
+        inwards = f > d if down else f < d
+        factor = np.where(d < 0, away, towards) if down else np.where(d < 0, towards, away)
+        box[:, j] = np.where(inwards, (d * factor).astype(np.float32), f)
+    return box
 
 
 def _str_order(cx, cy, per_node):

@@ -527,7 +527,7 @@ def test_cli_ctrl_c_leaves_no_file(tmp_path):
 
 
 @pytest.mark.parametrize("n", [1, 51, 52, 2602, 20000])
-def test_bulk_rtree_answers_like_sqlite(n):
+def test_bulk_rtree_answers_like_sqlite(n, monkeypatch):
     """Packed in bulk, the R*tree holds what SQLite's own inserts would, at any depth."""
     rng = np.random.default_rng(n)
     lo = rng.uniform(-72.0, -71.0, (n, 2))
@@ -535,7 +535,8 @@ def test_bulk_rtree_answers_like_sqlite(n):
     con = sqlite3.connect(":memory:")
     con.execute("CREATE VIRTUAL TABLE bulk USING rtree(id, minx, maxx, miny, maxy)")
     con.execute("CREATE VIRTUAL TABLE slow USING rtree(id, minx, maxx, miny, maxy)")
-    gp._bulk_rtree(con, "bulk", 100, boxes)
+    monkeypatch.setattr(gp, "_JSON_PAIRS", 1000)  # the entry-to-node pairs go in several statements
+    gp._bulk_rtree(con, "bulk", 100, gp._rtree_box(boxes))
     con.executemany("INSERT INTO slow VALUES (?, ?, ?, ?, ?)", [(100 + i, *b) for i, b in enumerate(boxes.tolist())])
     assert con.execute("SELECT rtreecheck('bulk')").fetchone() == ("ok",)
     depth = int.from_bytes(con.execute("SELECT data FROM bulk_node WHERE nodeno = 1").fetchone()[0][:2], "big")

@@ -146,8 +146,8 @@ def test_random_tilings_conform_at_every_level(case):
 
 
 @settings(max_examples=100)
-@given(st.integers(2, 80), st.integers(0, 2 ** 32 - 1), st.lists(st.floats(0.1, 100), min_size=1, max_size=4,
-                                                                    unique=True))
+@given(st.integers(2, 80), st.integers(0, 2 ** 32 - 1),
+       st.lists(st.floats(0.1, 100), min_size=1, max_size=4, unique=True))
 def test_a_seam_profile_is_nested_and_within_each_tolerance(n, seed, tolerances):
     rng = np.random.default_rng(seed)
     z = np.cumsum(rng.normal(0, 5, n))

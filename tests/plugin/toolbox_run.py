@@ -7,7 +7,8 @@ throwaway profile.
 
     toolbox_run.py SPEC
 
-SPEC is JSON: {"parameters": {...}, "load": true|false, "cancel": false, "cancel_at": percent, "via": "run" | "processing.run",
+SPEC is JSON: {"parameters": {...}, "load": true|false, "cancel": false, "cancel_at": percent,
+"via": "run" | "processing.run",
 "algorithm": "aht:hierarchicaltin" (the default) or another of the provider's}.
 "load" wraps OUTPUT as the dialog does when "Open output file after running algorithm" is ticked
 (a QgsProcessingOutputLayerDefinition whose destinationProject is the project); OUTPUT

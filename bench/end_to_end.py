@@ -16,31 +16,55 @@ QGIS_PROCESS = shutil.which("qgis_process.bin")  # the wrapper adds --noversionc
 BEFORE_BYTES = 306_860_032
 
 
-def timed(command, env=None):
+def timed(command, env=None, tree=False):
     """(seconds, peak resident MB) of a command run to its end.
 
     The peak is the process's VmHWM, read until it exits: it never falls, and a child's own
-    getrusage() maximum would start from the size of this (large) bench process."""
+    getrusage() maximum would start from the size of this (large) bench process. tree: the sum of the
+    peaks of the process and of all its descendants (each one's own peak, whenever it came, so at
+    least the true peak of the whole), and the number of processes, as a third value."""
     # stderr to a file, not a pipe: nothing is read from a pipe while the process runs, and a full one would stall it.
     with tempfile.TemporaryFile("w+") as stderr:
         start = time.perf_counter()
         process = subprocess.Popen(command, cwd=REPO, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                                    stderr=stderr, text=True)
-        peak = 0.0
+        peaks = {}
         while process.poll() is None:
-            try:
-                with open(f"/proc/{process.pid}/status") as status:
-                    peak = max(peak, next(int(line.split()[1]) for line in status
-                                          if line.startswith("VmHWM")) / 1024)
-            except (OSError, StopIteration):
-                pass
-            time.sleep(0.02)
+            for pid in _descendants(process.pid) if tree else [process.pid]:
+                try:
+                    with open(f"/proc/{pid}/status") as status:
+                        kb = next(int(line.split()[1]) for line in status if line.startswith("VmHWM"))
+                    peaks[pid] = max(peaks.get(pid, 0), kb)
+                except (OSError, StopIteration):
+                    pass
+            time.sleep(0.05 if tree else 0.02)
         seconds = time.perf_counter() - start
         stderr.seek(0)
         errors = stderr.read()
     if process.returncode:
-        raise RuntimeError(f"{command[0]} failed ({process.returncode}): {errors.strip()[-500:]}")
-    return seconds, peak
+        raise RuntimeError(f"{command[0]} failed ({process.returncode}): {errors.strip()[-800:]}")
+    if tree:
+        return seconds, sum(peaks.values()) / 1024, len(peaks)
+    return seconds, peaks.get(process.pid, 0) / 1024
+
+
+def _descendants(root):
+    """root and every process below it, from /proc."""
+    children = {}
+    for name in os.listdir("/proc"):
+        if name.isdigit():
+            try:
+                with open(f"/proc/{name}/stat") as f:
+                    parent = int(f.read().rsplit(")", 1)[1].split()[1])
+                children.setdefault(parent, []).append(int(name))
+            except (OSError, ValueError, IndexError):
+                pass
+    found, todo = [], [root]
+    while todo:
+        pid = todo.pop()
+        found.append(pid)
+        todo.extend(children.get(pid, ()))
+    return found
 
 
 def median_of(runs):

@@ -12,12 +12,13 @@ import sqlite3
 import subprocess
 import sys
 import tempfile
-import time
+
+from .end_to_end import timed
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BORNEO = os.path.join(REPO, "..", "shared", "dem", "borneo")
 TOLERANCES = (80, 40, 20, 10, 5)
-TILE_SIZE = 601
+TILE_SIZE = 401
 TARGET_MB, TARGET_SPEEDUP, TARGET_TRIANGLES, TARGET_EXPONENT = 1500, 0.6, 0.03, 1.1
 
 
@@ -31,48 +32,8 @@ def borneo_vrt(work, n_tiles=7):
 
 
 def timed_tree(command, env=None):
-    """(seconds, peak MB summed over the process and all its descendants) of a command run to its end.
-
-    Each process's VmHWM is read while it lives (it never falls); the sum counts every process's own
-    peak, whenever it came, so it is at least the true peak of the whole."""
-    with tempfile.TemporaryFile("w+") as stderr:
-        start = time.perf_counter()
-        process = subprocess.Popen(command, cwd=REPO, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                   stderr=stderr, text=True)
-        peaks = {}
-        while process.poll() is None:
-            for pid in _tree(process.pid):
-                try:
-                    with open(f"/proc/{pid}/status") as status:
-                        kb = next(int(line.split()[1]) for line in status if line.startswith("VmHWM"))
-                    peaks[pid] = max(peaks.get(pid, 0), kb)
-                except (OSError, StopIteration):
-                    pass
-            time.sleep(0.05)
-        seconds = time.perf_counter() - start
-        stderr.seek(0)
-        errors = stderr.read()
-    if process.returncode:
-        raise RuntimeError(f"{command[0]} failed ({process.returncode}): {errors.strip()[-800:]}")
-    return seconds, sum(peaks.values()) / 1024, len(peaks)
-
-
-def _tree(root):
-    children = {}
-    for name in os.listdir("/proc"):
-        if name.isdigit():
-            try:
-                with open(f"/proc/{name}/stat") as f:
-                    parent = int(f.read().rsplit(")", 1)[1].split()[1])
-                children.setdefault(parent, []).append(int(name))
-            except (OSError, ValueError, IndexError):
-                pass
-    found, todo = [], [root]
-    while todo:
-        pid = todo.pop()
-        found.append(pid)
-        todo.extend(children.get(pid, ()))
-    return found
+    """(seconds, peak MB summed over the process and its descendants, processes) of a command."""
+    return timed(command, env, tree=True)
 
 
 def run_cli(dem, out, extra=()):

@@ -412,6 +412,7 @@ def _pieces(level):
 
 
 _JSON_PAIRS = 1 << 20
+_NODES_PER_STATEMENT = 1 << 14
 
 
 def _bulk_rtree(con, rtree, first_id, boxes):
@@ -437,7 +438,7 @@ def _bulk_rtree(con, rtree, first_id, boxes):
 
     # Bottom-up: group each tier's entries into nodes, which are the entries of the tier above.
     tiers = []  # leaves first: (entries as 0-based numbers within their tier, in node order; boxes; nodes)
-    entries = np.arange(n, dtype=np.int64)
+    entries = np.arange(n, dtype=np.int32 if n < 2 ** 31 else np.int64)
     while True:
         order = _str_order((box[:, 0] + box[:, 1]) / 2, (box[:, 2] + box[:, 3]) / 2, per_node)
         entries, box = entries[order], box[order]
@@ -458,17 +459,20 @@ def _bulk_rtree(con, rtree, first_id, boxes):
         con.execute(f'DELETE FROM "{rtree}_{table}"')
     for t, (entries, box, nodes) in enumerate(tiers):
         base = first_id if t == 0 else first[t - 1]  # what the entries' numbers are relative to
-        slot = np.arange(len(entries))
-        record = np.zeros(nodes, node)
-        record["count"] = np.bincount(slot // per_node, minlength=nodes)
-        record["cells"]["id"][slot // per_node, slot % per_node] = entries + base
-        record["cells"]["box"][slot // per_node, slot % per_node] = box
-        if t == len(tiers) - 1:
-            record["depth"][0] = len(tiers) - 1
-        con.executemany(f'INSERT INTO "{rtree}_node" (nodeno, data) VALUES (?, ?)',
-                        zip(range(first[t], first[t] + nodes), _split(record)))
         owner = np.empty(len(entries), np.int64)
-        owner[entries] = slot // per_node + first[t]
+        for lo in range(0, nodes, _NODES_PER_STATEMENT):  # a part of the nodes at a time: bounded memory
+            hi = min(lo + _NODES_PER_STATEMENT, nodes)
+            a, b = lo * per_node, min(hi * per_node, len(entries))
+            slot = np.arange(b - a)
+            record = np.zeros(hi - lo, node)
+            record["count"] = np.bincount(slot // per_node, minlength=hi - lo)
+            record["cells"]["id"][slot // per_node, slot % per_node] = entries[a:b] + base
+            record["cells"]["box"][slot // per_node, slot % per_node] = box[a:b]
+            if t == len(tiers) - 1:
+                record["depth"][0] = len(tiers) - 1
+            con.executemany(f'INSERT INTO "{rtree}_node" (nodeno, data) VALUES (?, ?)',
+                            zip(range(first[t] + lo, first[t] + hi), _split(record)))
+            owner[entries[a:b]] = slot // per_node + lo + first[t]
         # Few statements for all the pairs: json_each() is ~4x faster than executemany(); in parts of
         # a million, so that the list and its text stay small.
         for lo in range(0, len(owner), _JSON_PAIRS):
@@ -496,10 +500,12 @@ def _str_order(cx, cy, per_node):
     """Sort-Tile-Recursive order: vertical slabs by x holding whole nodes, each sorted by y."""
     n = len(cx)
     nodes = -(-n // per_node)
-    slab_nodes = -(-nodes // max(1, int(np.ceil(np.sqrt(nodes)))))
-    slab = np.empty(n, np.int64)
-    slab[np.argsort(cx, kind="stable")] = np.arange(n) // (slab_nodes * per_node)
-    return np.lexsort((cy, slab))
+    slab = -(-nodes // max(1, int(np.ceil(np.sqrt(nodes))))) * per_node  # entries per slab
+    order = np.argsort(cx, kind="stable")
+    for lo in range(0, n, slab):  # slab by slab, not one lexsort of all: a fraction of the memory
+        members = np.sort(order[lo:lo + slab])  # by y, equal ones by their number, as a stable sort
+        order[lo:lo + slab] = members[np.argsort(cy[members], kind="stable")]
+    return order
 
 
 _WKB_TRIANGLE = np.dtype([("order", "u1"), ("type", "<u4"), ("rings", "<u4"), ("count", "<u4"), ("xyz", "<f8", (4, 3))])

@@ -151,7 +151,7 @@ def merge_tiles(load, n_tiles, shape, spacing, tolerances, method, options, tile
     merged_id = np.empty(len(first), np.int64)
     merged_id[final] = np.arange(len(first))
     for i, p in enumerate(posts):
-        tiles.maps[i] = merged_id[np.searchsorted(unique_post, p)]
+        tiles.maps[i] = merged_id[np.searchsorted(unique_post, p)].astype(np.int32)
     take = first[final]
     point_level = level[take].astype(np.int16)
     point_filled = fill[take].astype(bool)

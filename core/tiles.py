@@ -136,6 +136,11 @@ def plan_tiles(path, size, tolerances, *, band=1, method="adaptive", significanc
                     shape=(len(row_tiles), len(col_tiles)))
 
 
+def _roughness(task):
+    """How much a tile will take, guessed before it runs: the vertices its seams have at the finest level."""
+    return sum(int((side > 0).sum()) for side in task.sides.values() if side is not None)
+
+
 def _tile_lines(lines, lo, hi, step):
     """A tile's start lines, from its first post: its two borders and the DEM's lines inside it,
     but for those within half a cell of a border (they would make cells of a few posts)."""
@@ -251,7 +256,9 @@ def write_tiled(path, output, tolerances, tile_size, *, band=1, workers=1, sched
         progress(0.05 + 0.7 * len(parts) / len(plan.tasks))
 
     try:
-        run_tasks(run_tile, plan.tasks, workers=workers, scheduler=scheduler, is_cancelled=is_cancelled,
+        # Roughest first (by their seams' vertices): the last tiles to end are then small ones.
+        order = sorted(plan.tasks, key=lambda task: -_roughness(task))
+        run_tasks(run_tile, order, workers=workers, scheduler=scheduler, is_cancelled=is_cancelled,
                   on_result=keep)
         merged = merge_tiles(lambda i: np.load(parts[i]), len(plan.tasks), plan.dem.shape, plan.dem.spacing,
                              plan.tolerances, options.get("method", "adaptive"), plan.options, plan.size,

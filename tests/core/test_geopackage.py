@@ -536,6 +536,7 @@ def test_bulk_rtree_answers_like_sqlite(n, monkeypatch):
     con.execute("CREATE VIRTUAL TABLE bulk USING rtree(id, minx, maxx, miny, maxy)")
     con.execute("CREATE VIRTUAL TABLE slow USING rtree(id, minx, maxx, miny, maxy)")
     monkeypatch.setattr(gp, "_JSON_PAIRS", 1000)  # the entry-to-node pairs go in several statements
+    monkeypatch.setattr(gp, "_NODES_PER_STATEMENT", 7)  # and so do the nodes
     gp._bulk_rtree(con, "bulk", 100, gp._rtree_box(boxes))
     con.executemany("INSERT INTO slow VALUES (?, ?, ?, ?, ?)", [(100 + i, *b) for i, b in enumerate(boxes.tolist())])
     assert con.execute("SELECT rtreecheck('bulk')").fetchone() == ("ok",)

@@ -9,6 +9,7 @@ and returns its hierarchy as plain arrays (TileResult), which merge.py joins.
 """
 import os
 import tempfile
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,6 +25,9 @@ from .triangulate import build_hierarchy, check_options
 
 # Nodata seam vertices take their height from a window this many posts around them (then 8x wider).
 _FILL_REACH = 64
+# The tiles' part files are touched this often, so that no run's clean-up of stale part files
+# (safe_output.remove_stale_parts, this run's own writer included) takes them for a killed run's.
+_TOUCH_SECONDS = 60.0
 
 
 def bounds(n, size):
@@ -255,16 +259,27 @@ def write_tiled(path, output, tolerances, tile_size, *, band=1, workers=1, sched
         warnings.extend(w for w in result.warnings if w not in warnings)
         progress(0.05 + 0.7 * len(parts) / len(plan.tasks))
 
+    touched = [time.monotonic()]
+
+    def alive():  # asked often all along the run: the cancel, and the part files kept fresh
+        if time.monotonic() - touched[0] >= _TOUCH_SECONDS:
+            touched[0] = time.monotonic()
+            for name in parts.values():
+                try:
+                    os.utime(name)
+                except OSError:
+                    pass
+        return is_cancelled()
+
     try:
         # Roughest first (by their seams' vertices): the last tiles to end are then small ones.
         order = sorted(plan.tasks, key=lambda task: -_roughness(task))
-        run_tasks(run_tile, order, workers=workers, scheduler=scheduler, is_cancelled=is_cancelled,
-                  on_result=keep)
+        run_tasks(run_tile, order, workers=workers, scheduler=scheduler, is_cancelled=alive, on_result=keep)
         merged = merge_tiles(lambda i: np.load(parts[i]), len(plan.tasks), plan.dem.shape, plan.dem.spacing,
-                             plan.tolerances, options.get("method", "adaptive"), plan.options, plan.size,
-                             is_cancelled)
+                             plan.tolerances, options.get("method", "adaptive"), plan.options, plan.size, alive)
+        alive()
         write_geopackage(output, merged, plan.dem, progress=lambda f: progress(0.75 + 0.25 * f),
-                         is_cancelled=is_cancelled, log=log, styles=styles)
+                         is_cancelled=alive, log=log, styles=styles)
     finally:
         for name in parts.values():
             try:

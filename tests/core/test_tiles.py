@@ -5,6 +5,7 @@ import os
 import sqlite3
 import subprocess
 import sys
+import time
 import uuid
 
 import numpy as np
@@ -196,6 +197,20 @@ def test_cancel_after_the_first_tile_leaves_no_output_and_no_part_file(seam_void
                         progress=seen.append, is_cancelled=lambda: len(seen) > 2)
         assert list(tmp_path.iterdir()) == [] and not part_files(tmp_path)
         seen.clear()
+
+
+def test_a_long_run_keeps_its_tile_files_from_the_stale_part_clean_up(seam_voids, tmp_path, monkeypatch):
+    """The writer's start removes part files untouched for STALE_SECONDS: the run's own tile results,
+    written minutes (here: seconds) before, must not look like a killed run's."""
+    import core.safe_output
+    import core.tiles
+    monkeypatch.setattr(core.safe_output, "STALE_SECONDS", 1.0)
+    monkeypatch.setattr(core.tiles, "_TOUCH_SECONDS", 0.1)
+    started = []
+    out = tmp_path / "long.gpkg"
+    write_tiled(seam_voids, out, [40, 20, 10], 64, progress=lambda f: started.append(time.monotonic()))
+    assert started[-1] - started[0] > 1.0, "the run was too short to test anything"
+    assert read_geopackage(out).levels[-1].n_triangles > 0 and not part_files(tmp_path)
 
 
 @pytest.fixture

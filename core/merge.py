@@ -81,8 +81,8 @@ class MergedHierarchy:
 class _Tiles:
     """The scan's results and the tile loader: load(i) gives tile i's result arrays."""
 
-    def __init__(self, load, n_tiles, cols, n_levels):
-        self.load, self.n_tiles, self.cols = load, n_tiles, cols
+    def __init__(self, load, n_tiles, n_levels):
+        self.load, self.n_tiles = load, n_tiles
         self.maps = [None] * n_tiles       # tile point -> merged point id
         self.counts = np.zeros((n_levels, n_tiles), np.int64)
         self.links = [dict() for _ in range(n_levels)]  # level -> tile -> (triangle, edge, merged neighbour)
@@ -114,7 +114,7 @@ def merge_tiles(load, n_tiles, shape, spacing, tolerances, method, options, tile
     check = is_cancelled or (lambda: False)
     rows, cols = shape
     n_levels = len(tolerances)
-    tiles = _Tiles(load, n_tiles, cols, n_levels)
+    tiles = _Tiles(load, n_tiles, n_levels)
     posts, levels, zs, filled = [], [], [], []
     border = [[] for _ in range(n_levels)]  # per level: (tile, triangle, edge, key)
     sums = {name: np.zeros(n_levels) for name in ("sse", "cnt", "sliver", "created")}

@@ -71,14 +71,16 @@ class TileSeams:
     # -- which edges are seams -----------------------------------------------------------
     def on_seam(self, R, C):
         """(m, 3) bool: edge k (v_k -> v_k+1) of each triangle lies along a seam."""
-        R1, C1 = np.roll(R, -1, 1), np.roll(C, -1, 1)
         seam = np.zeros(R.shape, bool)
-        for name, line, same in (("top", 0, R), ("bottom", self.rows - 1, R),
-                                 ("left", 0, C), ("right", self.cols - 1, C)):
+        for name, line, _, across in self._lines(R, C):
             if self.sides[name] is not None:
-                other = R1 if same is R else C1
-                seam |= (same == line) & (other == line)
+                seam |= (across == line) & (np.roll(across, -1, 1) == line)
         return seam
+
+    def _lines(self, R, C):
+        """Per side: its name, its line, the corners' coordinate along it and across it."""
+        return (("top", 0, C, R), ("bottom", self.rows - 1, C, R),
+                ("left", 0, R, C), ("right", self.cols - 1, R, C))
 
     def fix_heights(self, posts, z):
         """The shared heights of seam vertices on nodata posts (both tiles fill them alike)."""
@@ -113,20 +115,16 @@ class TileSeams:
         on_border = live[(mesh.N[live] < 0).any(axis=1)]
         V = mesh.V[on_border]
         R, C = mesh.pr[V], mesh.pc[V]
-        seam = self.on_seam(R, C) & (mesh.N[on_border] < 0)
-        count = np.zeros(seam.shape, np.int64)
-        lo_hi = {}
+        border = mesh.N[on_border] < 0
+        count = np.zeros(border.shape, np.int64)
         prefix = self._pending(level)
-        for name, line in (("top", 0), ("bottom", self.rows - 1), ("left", 0), ("right", self.cols - 1)):
+        for name, line, along, across in self._lines(R, C):
             if prefix[name] is None:
                 continue
-            along, across = (C, R) if name in ("top", "bottom") else (R, C)
             a1 = np.roll(along, -1, 1)
-            here = seam & (across == line) & (np.roll(across, -1, 1) == line)
+            here = border & (across == line) & (np.roll(across, -1, 1) == line)
             lo, hi = np.minimum(along, a1), np.maximum(along, a1)
-            n = np.where(here, prefix[name][np.maximum(hi, 1)] - prefix[name][lo + 1], 0)
-            count = np.where(here, n, count)
-            lo_hi[name] = here
+            count = np.where(here, prefix[name][np.maximum(hi, 1)] - prefix[name][lo + 1], count)
         t_all, k_all = np.nonzero(count > 0)
         if not len(t_all):
             return np.zeros(0, np.int64)
@@ -135,23 +133,18 @@ class TileSeams:
         tri = on_border[t]
         n_new = count[t, k]
         # The posts strictly inside each edge, from its start to its end.
-        rows, cols, owner = [], [], []
+        rows, cols = [], []
         for i in range(len(t)):
             r0, c0, r1, c1 = R[t[i], k[i]], C[t[i], k[i]], R[t[i], (k[i] + 1) % 3], C[t[i], (k[i] + 1) % 3]
-            if r0 == r1:
-                side = self.sides["top" if r0 == 0 else "bottom"]
-                step = 1 if c1 > c0 else -1
-                along = np.arange(c0 + step, c1, step)
-                along = along[(side[along] > 0) & (side[along] <= level)]
-                rows.append(np.full(len(along), r0)), cols.append(along)
-            else:
-                side = self.sides["left" if c0 == 0 else "right"]
-                step = 1 if r1 > r0 else -1
-                along = np.arange(r0 + step, r1, step)
-                along = along[(side[along] > 0) & (side[along] <= level)]
-                rows.append(along), cols.append(np.full(len(along), c0))
-            owner.append(np.full(len(along), i))
-        rows, cols, owner = np.concatenate(rows), np.concatenate(cols), np.concatenate(owner)
+            horizontal = r0 == r1
+            side = self.sides[("top" if r0 == 0 else "bottom") if horizontal else ("left" if c0 == 0 else "right")]
+            start, end = (c0, c1) if horizontal else (r0, r1)
+            step = 1 if end > start else -1
+            along = np.arange(start + step, end, step)
+            along = along[(side[along] > 0) & (side[along] <= level)]
+            rows.append(np.full(len(along), r0) if horizontal else along)
+            cols.append(along if horizontal else np.full(len(along), c0))
+        rows, cols = np.concatenate(rows), np.concatenate(cols)
         g = mesh.grid
         post = rows * g.cols + cols
         z = g.z[post].copy()

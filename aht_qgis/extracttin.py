@@ -19,7 +19,7 @@ from .compat import (DOUBLE, FIELD_DOUBLE, FIELD_INT, FIELD_LONG, NUMERIC_FIELD,
                      POLYGON_Z)
 from .core import Cancelled, InputError
 from .core.extract import extract_tin
-from .core.geopackage import triangle_wkb
+from .core.gpkg_rows import triangle_wkb
 from .hierarchy_parameters import (HierarchyAlgorithm, crs_of, hierarchy_parameter, level_of, level_parameter, opened,
                                    to_hierarchy_crs)
 

@@ -225,7 +225,7 @@ class HierarchicalTin(QgsProcessingAlgorithm):
                 self.TILE_SIZE, self.tr("Tile size in posts, for DEMs too large for memory (0: no tiles)"),
                 type=INTEGER, defaultValue=0, minValue=0),
             QgsProcessingParameterNumber(
-                self.WORKERS, self.tr("Worker processes for tiles (0: one per core)"), type=INTEGER,
+                self.WORKERS, self.tr("Worker processes for tiles and their rows (0: one per core)"), type=INTEGER,
                 defaultValue=0, minValue=0),
         ]
         for parameter in advanced:

@@ -72,12 +72,14 @@ def median_of(runs):
     return runs[len(runs) // 2]
 
 
-def cli(path, tolerances, repeat, work):
+def cli(path, tolerances, repeat, work, workers=1):
+    """workers > 1: the rows bound by that many processes; peak_mb is then summed over all of them."""
     out = os.path.join(work, "cli.gpkg")
-    command = [sys.executable, "-m", "core", path, out, "--tolerances", ",".join(map(str, tolerances))]
-    runs = [timed(command, dict(os.environ, GDAL_PAM_ENABLED="NO")) for _ in range(repeat)]
-    return {"seconds": median_of(s for s, _ in runs), "peak_mb": max(p for _, p in runs), "bytes": os.path.getsize(out),
-            "rows": _rows(out)}
+    command = [sys.executable, "-m", "core", path, out, "--tolerances", ",".join(map(str, tolerances)),
+               "--workers", str(workers)]
+    runs = [timed(command, dict(os.environ, GDAL_PAM_ENABLED="NO"), tree=workers > 1) for _ in range(repeat)]
+    return {"seconds": median_of(r[0] for r in runs), "peak_mb": max(r[1] for r in runs),
+            "bytes": os.path.getsize(out), "rows": _rows(out)}
 
 
 def qgis_process(path, tolerances, repeat, work):

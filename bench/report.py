@@ -102,6 +102,7 @@ def against_anchors(doc, smoke, repeat, scale_path, scale_name, scale, work):
     measured = speed.engine_against_delatin(scale_path, SCALE_SERIES, repeat)
     say("end to end: the CLI and qgis_process")
     runs = {"cli": end_to_end.cli(scale_path, SCALE_SERIES, repeat, work),
+            "cli_workers": end_to_end.cli(scale_path, SCALE_SERIES, repeat, work, workers=2),
             "qgis": end_to_end.qgis_process(scale_path, SCALE_SERIES, repeat, work),
             "before_bytes": None if smoke else end_to_end.BEFORE_BYTES}
     doc.speed(measured, speed.peak_memory(scale_path, SCALE_SERIES), runs)
@@ -327,6 +328,10 @@ class Document:
         ratio = cli["seconds"] / s["delatin_s"]
         rows = [f"| CLI `python3 -m core`, start to exit | {fmt(cli['seconds'], 2)} | {fmt(ratio, 1)} "
                 f"(target: at most 8: {lean.met(ratio <= 8)}) |"]
+        two = runs["cli_workers"]
+        rows.append(f"| the same with `--workers 2` (the rows bound by two worker processes; peak "
+                    f"memory {two['peak_mb']:.0f} MB summed over all its processes) | {fmt(two['seconds'], 2)} | "
+                    f"{fmt(two['seconds'] / s['delatin_s'], 1)} |")
         if qgis:
             ratio = qgis["seconds"] / s["delatin_s"]
             rows.append(f"| `qgis_process run aht:hierarchicaltin`, start to exit (QGIS's own start-up with the "

@@ -9,9 +9,11 @@ import hashlib
 import math
 import os
 import sqlite3
+import statistics
 import subprocess
 import sys
 import tempfile
+import time
 
 from .end_to_end import timed
 
@@ -79,6 +81,30 @@ def on_cluster(dem, out, tile_size):
                                                      PYTHONPATH=REPO))
 
 
+# One tile's work, three times over: the engine as the tiled runs' workers run it.
+_ONE_TILE = ("import sys\nfrom core import build_hierarchy, read_dem\n"
+             "dem = read_dem(sys.argv[1], window=(400, 400, {T}, {T}))\n"
+             "for _ in range(3):\n"
+             "    build_hierarchy(dem.z, dem.valid, dem.spacing, {tolerances})\n")
+
+
+def two_at_once(dem, T, repeats=3):
+    """(seconds of one tile's engine work alone, seconds of two copies of it at once), medians of
+    `repeats`: what two processes can gain on this machine, whatever runs them (two cores share
+    their caches and memory bandwidth)."""
+    code = _ONE_TILE.format(T=T, tolerances=TOLERANCES)
+
+    def run(copies):
+        start = time.perf_counter()
+        processes = [subprocess.Popen([sys.executable, "-c", code, dem], cwd=REPO, stdin=subprocess.DEVNULL,
+                                      env=dict(os.environ, GDAL_PAM_ENABLED="NO")) for _ in range(copies)]
+        if any([p.wait() for p in processes]):  # a list: wait for every one
+            raise RuntimeError("the one-tile engine run failed")
+        return time.perf_counter() - start
+    return (statistics.median(run(1) for _ in range(repeats)),
+            statistics.median(run(2) for _ in range(repeats)))
+
+
 def fit_exponent(sizes, values):
     lx = [math.log(s) for s in sizes]
     ly = [math.log(v) for v in values]
@@ -126,6 +152,10 @@ def measure(T=TILE_SIZE, quick=False):
             f"{'met' if worst_mb <= TARGET_MB else 'NOT met'}")
         say(f"2 workers / 1 worker: {s2 / s1:.2f} (target <= {TARGET_SPEEDUP}): "
             f"{'met' if s2 / s1 <= TARGET_SPEEDUP else 'NOT met'}")
+        alone, pair = two_at_once(dem, T)
+        say(f"  this machine: one tile's engine work {alone:.1f} s alone, {pair:.1f} s for two copies at once: two "
+            f"processes do {2 * alone / pair:.2f}x the work of one, so even a run that is all parallel work "
+            f"takes at best {pair / (2 * alone):.2f} of its 1-worker time here")
         a, b = level_counts(untiled), level_counts(one)
         ratios = [y / x for x, y in zip(a, b)]
         say("triangles, tiled / untiled, per level: " + ", ".join(f"{r:.3f}" for r in ratios)

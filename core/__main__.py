@@ -14,6 +14,7 @@ from .geopackage import check_output_path, write_geopackage
 from .inputs import parse_caps, parse_tolerances
 from .tiles import write_tiled
 from .triangulate import build_hierarchy
+from .workers import check_workers
 
 
 def main(argv=None):
@@ -57,7 +58,8 @@ def main(argv=None):
                         help="cut the DEM into tiles of this many posts a side, sharing their borders, and "
                              "triangulate them apart (default 0: one piece); for DEMs too large for memory")
     parser.add_argument("--workers", type=int, default=1,
-                        help="with --tile-size: processes triangulating tiles at once (default 1; 0: one per core)")
+                        help="processes at work at once (default 1; 0: one per core): with --tile-size, "
+                             "triangulating tiles, then binding the GeoPackage's rows; without, binding the rows")
     parser.add_argument("--scheduler", default="",
                         help="with --tile-size: run the tiles on the dask.distributed scheduler at this address "
                              "(e.g. tcp://host:8786); every worker must open the DEM at the same path or URL")
@@ -71,8 +73,9 @@ def main(argv=None):
     try:
         tolerances = parse_tolerances(args.tolerances)
         check_output_path(args.output, inputs=[args.dem])
-        if (args.workers != 1 or args.scheduler) and not args.tile_size:
-            raise InputError("--workers and --scheduler share out tiles: expected --tile-size too")
+        check_workers(args.workers)
+        if args.scheduler and not args.tile_size:
+            raise InputError("--scheduler shares out tiles: expected --tile-size too")
         if args.tile_size:
             with cancel:
                 h, warnings = write_tiled(
@@ -96,7 +99,7 @@ def main(argv=None):
                                 progress=show.phase("triangulating", 0.0, 0.8),
                                 is_cancelled=cancel)
             write_geopackage(args.output, h, dem, progress=show.phase("writing", 0.8, 1.0), is_cancelled=cancel,
-                             log=show.log)
+                             log=show.log, workers=args.workers)
         show.done()
     except InputError as e:
         show.done()

@@ -40,9 +40,14 @@ class Dem:
 
     def post_xy(self, row, col):
         """Map coordinates of posts (scalars or arrays): the centres of their pixels."""
-        gt = self.geotransform
-        return (gt[0] + (np.asarray(col, np.float64) + 0.5) * gt[1],
-                gt[3] + (np.asarray(row, np.float64) + 0.5) * gt[5])
+        return post_xy(self.geotransform, row, col)
+
+
+def post_xy(geotransform, row, col):
+    """Map coordinates of the posts at row, col of a north-up geotransform: the centres of their pixels."""
+    gt = geotransform
+    return (gt[0] + (np.asarray(col, np.float64) + 0.5) * gt[1],
+            gt[3] + (np.asarray(row, np.float64) + 0.5) * gt[5])
 
 
 def read_dem(path, band=1, window=None, header_only=False):

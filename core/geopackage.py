@@ -3,15 +3,17 @@
 
 OGR creates the file, its layers, fields, SRS, empty spatial indexes and the
 small tables; the triangles and points are then bulk-inserted with sqlite3
-from geometry blobs built by numpy (every triangle has the same byte layout),
-and each R*tree is packed in bulk instead of row by row. About 14x faster than
-feeding OGR one feature at a time (bench/bench_writer.py, N44W072).
+from geometry blobs built by numpy (gpkg_rows.py: every triangle has the same
+byte layout), and each R*tree is packed in bulk instead of row by row. About 14x
+faster than feeding OGR one feature at a time (bench/bench_writer.py, N44W072).
+With workers, other processes bind the rows into part files that this one copies.
 
 The file is written under a hidden part name beside the target and moved onto
 it only when complete (safe_output.py), so a failure, a cancel or a full disk
 never leaves a partial file and never damages an existing one.
 """
 import configparser
+import contextlib
 import datetime
 import fnmatch
 import itertools
@@ -23,15 +25,12 @@ import numpy as np
 from osgeo import gdal, ogr, osr
 
 from .errors import Cancelled, InputError
+from .gpkg_rows import (CHUNK, GEOMETRY_COLUMN, Bound, Copied, Loaded, PartJob, create_part, level_rows,
+                        point_rows, split_records, write_part)
 from .hierarchy import SPLIT_NAMES, Hierarchy, Level
-from .safe_output import check_output_path, written_atomically
+from .safe_output import check_output_path, part_sibling, written_atomically
+from .workers import ordered_results
 from .styles import level_style
-
-CHUNK = 50_000  # rows built at a time: bounds memory, and how often is_cancelled() is asked
-# Rows per INSERT: binding a row's values from Python costs more than SQLite storing it, and one
-# statement of many rows pays the per-statement part once (1.5x faster than executemany, measured).
-# 64 rows of 13 values stay under the 999 variables the oldest SQLite builds allow.
-ROWS_PER_INSERT = 64
 
 _PACKAGE = os.path.dirname(os.path.abspath(__file__))
 
@@ -61,24 +60,14 @@ _STYLE_FIELDS = (("f_table_catalog", ogr.OFTString, 256), ("f_table_schema", ogr
                  ("description", ogr.OFTString, 0), ("owner", ogr.OFTString, 30),
                  ("ui", ogr.OFTString, 30), ("update_time", ogr.OFTDateTime, 0))
 
-# GeoPackage geometry blobs: 8-byte GP header (little endian, flags 0x01 = no envelope),
-# then ISO WKB. Packed (numpy's default), so one record is one blob. No envelope: the spec
-# makes it optional, GDAL and QGIS take a layer's extent from gpkg_contents and each feature's
-# box from the R*tree or the WKB, and 32 bytes of 149 per triangle is a fifth of the file.
-_TRIANGLE = np.dtype([("gp", "S2"), ("version", "u1"), ("flags", "u1"), ("srs_id", "<i4"),
-                      ("order", "u1"), ("type", "<u4"), ("rings", "<u4"),
-                      ("count", "<u4"), ("xyz", "<f8", (4, 3))])
-_POINT = np.dtype([("gp", "S2"), ("version", "u1"), ("flags", "u1"), ("srs_id", "<i4"),
-                   ("order", "u1"), ("type", "<u4"), ("xyz", "<f8", 3)])
-_WKB_POLYGON_Z, _WKB_POINT_Z = 1003, 1001
-GEOMETRY_COLUMN = "geom"
 
-
-def write_geopackage(path, hierarchy, dem, *, progress=None, is_cancelled=None, log=None, styles=None):
+def write_geopackage(path, hierarchy, dem, *, progress=None, is_cancelled=None, log=None, styles=None,
+                     workers=1):
     """Write `hierarchy` (built on `dem`) to the GeoPackage `path`, replacing any file there.
 
     styles: {layer-name pattern: QML text}, e.g. {"level_*": qml}; None uses
     resources/level.qml and resources/points.qml when they exist, {} writes none.
+    workers: processes that bind the rows (gpkg_rows; 1: this one, 0: one per core).
     """
     progress = progress or (lambda fraction: None)
     is_cancelled = is_cancelled or (lambda: False)
@@ -91,7 +80,7 @@ def write_geopackage(path, hierarchy, dem, *, progress=None, is_cancelled=None, 
     with written_atomically(target, log) as part:
         if is_cancelled():
             raise Cancelled()
-        _Writer(part, hierarchy, dem, styles, progress, is_cancelled).run()
+        _Writer(part, hierarchy, dem, styles, progress, is_cancelled, workers or os.cpu_count() or 1).run()
     progress(1.0)
 
 
@@ -170,9 +159,9 @@ def _check_hierarchy(h, dem):
 
 
 class _Writer:
-    def __init__(self, tmp, hierarchy, dem, styles, progress, is_cancelled):
+    def __init__(self, tmp, hierarchy, dem, styles, progress, is_cancelled, workers):
         self.tmp, self.h, self.dem, self.styles = tmp, hierarchy, dem, styles
-        self.progress, self.is_cancelled = progress, is_cancelled
+        self.progress, self.is_cancelled, self.workers = progress, is_cancelled, workers
         self.layers = [f"level_{k}" for k in range(1, len(hierarchy.levels) + 1)]
         self.tile_size = getattr(hierarchy, "tile_size", 0)
         self.level_fields = _LEVEL_FIELDS + (_TILE_FIELD if self.tile_size else ())
@@ -210,14 +199,79 @@ class _Writer:
             found = dict(con.execute(f"SELECT table_name, srs_id FROM gpkg_geometry_columns "
                                      f"WHERE table_name IN ({marks})", tables))
             srs_id = [found[name] for name in tables]
-            for k, level in enumerate(self.h.levels):
-                self._insert(con, self.layers[k], self.level_fields, self._level_rows(k, level, srs_id[k]),
-                             int(self.offsets[k]) + 1, level.n_triangles)
-                # "The children of triangle t" is then an indexed query (the paper keeps child pointers).
-                con.execute(f'CREATE INDEX "{self.layers[k]}_parent_id" ON "{self.layers[k]}" (parent_id)')
-            self._insert(con, "points", _POINT_FIELDS, self._point_rows(srs_id[-1]), 1, self.h.n_points)
+            columns = [tuple(name for name, _ in self.level_fields)] * len(self.layers) + [
+                tuple(name for name, _ in _POINT_FIELDS)]
+            with self._chunks(con, tables, columns, srs_id) as chunks:
+                for k, table in enumerate(tables):
+                    level = k < len(self.layers)
+                    self._insert(con, table, columns[k], chunks[k], int(self.offsets[k]) + 1 if level else 1,
+                                 self.h.levels[k].n_triangles if level else self.h.n_points)
+                    if level:
+                        # "The children of triangle t" is then an indexed query (the paper keeps child pointers).
+                        con.execute(f'CREATE INDEX "{table}_parent_id" ON "{table}" (parent_id)')
         finally:
             con.close()
+
+    @contextlib.contextmanager
+    def _chunks(self, con, tables, columns, srs_id):
+        """Per table, its rows' chunks (gpkg_rows.Bound or Copied) in order."""
+        if self.workers == 1:
+            chunks = [(Bound(rows, box) for rows, box in self._level_rows(k, level, srs_id[k]))
+                      for k, level in enumerate(self.h.levels)]
+            yield chunks + [(Bound(rows, box) for rows, box in
+                             point_rows(self._points(0, self.h.n_points), self.x, self.y, 0, srs_id[-1]))]
+            return
+        # Workers bind the rows into part files, copied here in order: a part is being bound while
+        # the one before it is copied.
+        paths = [[part_sibling(self.tmp, f"{table}-{j}", ".sqlite") for j in range(count)]
+                 for table, count in zip(tables, self._part_counts())]
+        creates = [create_part(con, table) for table in tables]
+        done = ordered_results(write_part, self._part_jobs(columns, creates, srs_id, paths), self.workers,
+                               self.is_cancelled)
+        try:
+            yield [(Copied(next(done)) for _ in names) for names in paths]
+        finally:
+            done.close()  # stops the workers; then what they left is removed
+            for path in itertools.chain.from_iterable(paths):
+                try:
+                    os.remove(path)
+                except OSError:
+                    pass
+
+    def _part_counts(self):
+        """The number of the workers' parts of each level, then of the points."""
+        counts = [len(level.sources(self.dem.geotransform)) if hasattr(level, "sources")
+                  else -(-level.n_triangles // _PART_ROWS) for level in self.h.levels]
+        return counts + [-(-self.h.n_points // _PART_ROWS)]
+
+    def _part_jobs(self, columns, creates, srs_id, paths):
+        """The workers' PartJobs, table after table (paths: each table's part files), made as they are drawn."""
+        for k, level in enumerate(self.h.levels):
+            offset, above, make = int(self.offsets[k]), int(self.offsets[k - 1]) if k else None, iter(paths[k])
+            if hasattr(level, "sources"):  # a merged level: each tile's piece is loaded by its worker
+                for piece in level.sources(self.dem.geotransform):
+                    yield PartJob(level_rows, piece, (offset, piece.start, above, srs_id[k], bool(self.tile_size)),
+                                  columns[k], creates[k], next(make))
+                continue
+            t = np.asarray(level.triangles)
+            for a in range(0, level.n_triangles, _PART_ROWS):
+                b = min(a + _PART_ROWS, level.n_triangles)
+                corners = t[a:b].astype(np.int64)
+                piece = {name: getattr(level, name)[a:b] for name in _LEVEL_ARRAYS}
+                piece["corners"] = np.arange(3 * (b - a)).reshape(-1, 3)
+                data = (piece, self.x[corners].ravel(), self.y[corners].ravel(), self.z[corners].ravel())
+                yield PartJob(level_rows, Loaded(data), (offset, a, above, srs_id[k], False), columns[k], creates[k],
+                              next(make))
+        make = iter(paths[-1])
+        for a in range(0, self.h.n_points, _PART_ROWS):
+            b = min(a + _PART_ROWS, self.h.n_points)
+            yield PartJob(point_rows, Loaded((self._points(a, b), self.x[a:b], self.y[a:b])), (a, srs_id[-1]),
+                          columns[-1], creates[-1], next(make))
+
+    def _points(self, a, b):
+        h = self.h
+        return {"row": h.point_row[a:b], "col": h.point_col[a:b], "level": h.point_level[a:b],
+                "filled": h.point_filled[a:b], "z": self.z[a:b]}
 
     def _tick(self, rows):
         if self.is_cancelled():
@@ -316,12 +370,7 @@ class _Writer:
 
     # -- sqlite3: the bulk rows and their R*tree -----------------------------------------
 
-    def _insert(self, con, table, fields, chunks, first_id, n):
-        columns = ", ".join(name for name, _ in fields)
-        width = len(fields) + 2
-        row = f'({", ".join("?" * width)})'
-        sql = f'INSERT INTO "{table}" (fid, {GEOMETRY_COLUMN}, {columns}) VALUES '
-        full = sql + ", ".join([row] * ROWS_PER_INSERT)
+    def _insert(self, con, table, columns, chunks, first_id, n):
         # GDAL's triggers would run once per row (feature count) or call SQL functions
         # plain sqlite3 lacks (R*tree): drop them, do their work in bulk, put them back.
         triggers = con.execute("SELECT name, sql FROM sqlite_master WHERE type = 'trigger' AND tbl_name = ?",
@@ -332,13 +381,8 @@ class _Writer:
         for name, _ in triggers:
             con.execute(f'DROP TRIGGER "{name}"')
         done = 0
-        for rows, box in chunks:
-            values = list(itertools.chain.from_iterable(rows))
-            whole = len(box) // ROWS_PER_INSERT * ROWS_PER_INSERT * width
-            step = ROWS_PER_INSERT * width
-            con.executemany(full, (values[i:i + step] for i in range(0, whole, step)))
-            if whole < len(values):
-                con.execute(sql + ", ".join([row] * ((len(values) - whole) // width)), values[whole:])
+        for chunk in chunks:
+            box = chunk.insert(con, table, columns)
             boxes[done:done + len(box)] = _rtree_box(box)
             if len(box):
                 extent = [min(extent[0], box[:, 0].min()), max(extent[1], box[:, 1].max()),
@@ -356,49 +400,17 @@ class _Writer:
         con.execute("COMMIT")
 
     def _level_rows(self, k, level, srs_id):
-        """(rows, boxes) per chunk of level k's triangles (k 0-based); boxes: minx, maxx, miny, maxy."""
-        first = int(self.offsets[k])
-        above = int(self.offsets[k - 1]) if k else 0
-        names = np.array(SPLIT_NAMES, dtype=object)
-        done = 0
+        """(rows, boxes) per chunk of level k's triangles (k 0-based)."""
+        above = int(self.offsets[k - 1]) if k else None
+        start = 0
         for piece in _pieces(level):
-            n = len(piece["triangles"])
-            for start in range(0, n, CHUNK):
-                stop = min(start + CHUNK, n)
-                t = np.asarray(piece["triangles"][start:stop], np.int64)
-                x, y = self.x[t], self.y[t]
-                box = np.stack([x.min(1), x.max(1), y.min(1), y.max(1)], axis=1)
-                blobs = _triangle_blobs(x, y, self.z[t], srs_id)
-                ids = np.arange(first + done + start + 1, first + done + stop + 1).tolist()
-                parent = [None] * (stop - start) if k == 0 else _ids(piece["parent"][start:stop], above)
-                nbr = np.asarray(piece["neighbours"][start:stop])
-                v = (t + 1).T.tolist()
-                columns = [ids, blobs, ids, parent, _ids(nbr[:, 0], first), _ids(nbr[:, 1], first),
-                           _ids(nbr[:, 2], first), v[0], v[1], v[2],
-                           np.asarray(piece["max_error"][start:stop], np.float64).tolist(),
-                           np.asarray(piece["sliver"][start:stop], np.float64).tolist(),
-                           names[np.asarray(piece["split"][start:stop], np.intp)].tolist()]
-                if self.tile_size:
-                    columns.append(piece["tile"][start:stop].tolist())
-                yield zip(*columns), box
-            done += n
-
-    def _point_rows(self, srs_id):
-        h = self.h
-        for start in range(0, h.n_points, CHUNK):
-            stop = min(start + CHUNK, h.n_points)
-            x, y = self.x[start:stop], self.y[start:stop]
-            record = np.zeros(stop - start, _POINT)
-            record["gp"], record["flags"], record["srs_id"] = b"GP", 0x01, srs_id
-            record["order"], record["type"] = 1, _WKB_POINT_Z
-            record["xyz"] = np.stack([x, y, self.z[start:stop]], axis=1)
-            ids = np.arange(start + 1, stop + 1).tolist()
-            rows = zip(ids, _split(record), ids, h.point_row[start:stop].tolist(), h.point_col[start:stop].tolist(),
-                       h.point_level[start:stop].tolist(), h.point_filled[start:stop].astype(np.int8).tolist(),
-                       self.z[start:stop].tolist())
-            yield rows, np.stack([x, x, y, y], axis=1)
+            yield from level_rows(piece, self.x, self.y, self.z, int(self.offsets[k]), start, above, srs_id,
+                                  bool(self.tile_size))
+            start += len(piece["triangles"])
 
 
+_LEVEL_ARRAYS = ("triangles", "parent", "neighbours", "max_error", "sliver", "split")
+_PART_ROWS = 2 * CHUNK  # rows of an untiled level per worker's part: small parts share the work out evenly
 _INDEX_SHARE = 0.25  # building an R*tree in bulk costs about a quarter of inserting its rows (measured)
 
 
@@ -434,22 +446,23 @@ def _bulk_rtree(con, rtree, first_id, boxes):
     cell = np.dtype([("id", ">i8"), ("box", ">f4", 4)])
     node = np.dtype({"names": ["depth", "count", "cells"], "formats": [">u2", ">u2", (cell, per_node)],
                      "offsets": [0, 2, 4], "itemsize": node_size})
-    box = boxes
 
-    # Bottom-up: group each tier's entries into nodes, which are the entries of the tier above.
-    tiers = []  # leaves first: (entries as 0-based numbers within their tier, in node order; boxes; nodes)
-    entries = np.arange(n, dtype=np.int32 if n < 2 ** 31 else np.int64)
+    # Bottom-up: group each tier's entries into nodes, which are the entries of the tier above. The
+    # leaves' boxes are gathered in node order a part at a time, never all at once (the largest array).
+    tiers = []  # leaves first: (entries as 0-based numbers within their tier, in node order; their boxes; nodes)
+    box = boxes
     while True:
-        order = _str_order((box[:, 0] + box[:, 1]) / 2, (box[:, 2] + box[:, 3]) / 2, per_node)
-        entries, box = entries[order], box[order]
+        entries = _str_order((box[:, 0] + box[:, 1]) / 2, (box[:, 2] + box[:, 3]) / 2, per_node)
         nodes = -(-len(entries) // per_node)
-        starts = np.arange(nodes) * per_node
         tiers.append((entries, box, nodes))
         if nodes == 1:
             break
-        box = np.stack([np.minimum.reduceat(box[:, 0], starts), np.maximum.reduceat(box[:, 1], starts),
-                        np.minimum.reduceat(box[:, 2], starts), np.maximum.reduceat(box[:, 3], starts)], 1)
-        entries = np.arange(nodes, dtype=np.int64)
+        above = np.empty((nodes, 4), np.float32)
+        for lo, hi, a, b in _parts(nodes, per_node, len(entries)):
+            part, starts = box[entries[a:b]], np.arange(hi - lo) * per_node
+            for j, reduce in enumerate((np.minimum, np.maximum, np.minimum, np.maximum)):
+                above[lo:hi, j] = reduce.reduceat(part[:, j], starts)
+        box = above
 
     # Number the nodes from the root (1) down, tier by tier.
     first, number = [0] * len(tiers), 1
@@ -460,18 +473,16 @@ def _bulk_rtree(con, rtree, first_id, boxes):
     for t, (entries, box, nodes) in enumerate(tiers):
         base = first_id if t == 0 else first[t - 1]  # what the entries' numbers are relative to
         owner = np.empty(len(entries), np.int64)
-        for lo in range(0, nodes, _NODES_PER_STATEMENT):  # a part of the nodes at a time: bounded memory
-            hi = min(lo + _NODES_PER_STATEMENT, nodes)
-            a, b = lo * per_node, min(hi * per_node, len(entries))
+        for lo, hi, a, b in _parts(nodes, per_node, len(entries)):
             slot = np.arange(b - a)
             record = np.zeros(hi - lo, node)
             record["count"] = np.bincount(slot // per_node, minlength=hi - lo)
             record["cells"]["id"][slot // per_node, slot % per_node] = entries[a:b] + base
-            record["cells"]["box"][slot // per_node, slot % per_node] = box[a:b]
+            record["cells"]["box"][slot // per_node, slot % per_node] = box[entries[a:b]]
             if t == len(tiers) - 1:
                 record["depth"][0] = len(tiers) - 1
             con.executemany(f'INSERT INTO "{rtree}_node" (nodeno, data) VALUES (?, ?)',
-                            zip(range(first[t] + lo, first[t] + hi), _split(record)))
+                            zip(range(first[t] + lo, first[t] + hi), split_records(record)))
             owner[entries[a:b]] = slot // per_node + lo + first[t]
         # Few statements for all the pairs: json_each() is ~4x faster than executemany(); in parts of
         # a million, so that the list and its text stay small.
@@ -479,6 +490,13 @@ def _bulk_rtree(con, rtree, first_id, boxes):
             part = json.dumps(owner[lo:lo + _JSON_PAIRS].tolist())
             con.execute(f'INSERT INTO "{rtree}_{"rowid" if t == 0 else "parent"}" '
                         f'SELECT key + ?, value FROM json_each(?)', (base + lo, part))
+
+
+def _parts(nodes, per_node, n):
+    """(first node, end node, first entry, end entry) of the parts of a tier that are built at a time."""
+    for lo in range(0, nodes, _NODES_PER_STATEMENT):
+        hi = min(lo + _NODES_PER_STATEMENT, nodes)
+        yield lo, hi, lo * per_node, min(hi * per_node, n)
 
 
 def _rtree_box(boxes):
@@ -506,45 +524,6 @@ def _str_order(cx, cy, per_node):
         members = np.sort(order[lo:lo + slab])  # by y, equal ones by their number, as a stable sort
         order[lo:lo + slab] = members[np.argsort(cy[members], kind="stable")]
     return order
-
-
-_WKB_TRIANGLE = np.dtype([("order", "u1"), ("type", "<u4"), ("rings", "<u4"), ("count", "<u4"), ("xyz", "<f8", (4, 3))])
-
-
-def triangle_wkb(x, y, z):
-    """ISO WKB POLYGON Z of triangles from (n, 3) vertex coordinates, one bytes object each."""
-    record = np.zeros(len(x), _WKB_TRIANGLE)
-    record["order"], record["type"], record["rings"], record["count"] = 1, _WKB_POLYGON_Z, 1, 4
-    xyz = record["xyz"]
-    xyz[:, :3, 0], xyz[:, :3, 1], xyz[:, :3, 2] = x, y, z
-    xyz[:, 3] = xyz[:, 0]  # the ring is closed
-    return _split(record)
-
-
-def _triangle_blobs(x, y, z, srs_id):
-    """GeoPackage blobs of POLYGON Z triangles from (n, 3) vertex coordinates."""
-    record = np.zeros(len(x), _TRIANGLE)
-    record["gp"], record["flags"], record["srs_id"] = b"GP", 0x01, srs_id
-    record["order"], record["type"], record["rings"], record["count"] = 1, _WKB_POLYGON_Z, 1, 4
-    xyz = record["xyz"]
-    xyz[:, :3, 0], xyz[:, :3, 1], xyz[:, :3, 2] = x, y, z
-    xyz[:, 3] = xyz[:, 0]  # the ring is closed
-    return _split(record)
-
-
-def _split(record):
-    """One bytes object per record."""
-    data, size = record.tobytes(), record.dtype.itemsize
-    return [data[i:i + size] for i in range(0, len(data), size)]
-
-
-def _ids(index, offset):
-    """0-based indices into a level whose first tri_id is offset + 1; -1 -> NULL."""
-    index = np.asarray(index, np.int64)
-    ids = (index + (offset + 1)).tolist()
-    for i in np.flatnonzero(index < 0).tolist():  # few: the border's neighbours, level 1's parents
-        ids[i] = None
-    return ids
 
 
 def _default_styles():

@@ -7,13 +7,14 @@ one point, at the first level either tile uses it; points are ordered by level o
 the whole DEM. Triangles are numbered tile after tile within each level, and border
 edges with the same two ends in two tiles are linked as neighbours. The writer then
 takes each level tile by tile (MergedLevel.pieces), so that one tile's level is in memory
-at a time.
+at a time; or its workers do, each loading its own tile (MergedLevel.sources).
 """
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from .dem import post_xy
 from .errors import Cancelled
 from .hierarchy import Hierarchy, Level
 
@@ -39,6 +40,10 @@ class MergedLevel:
         """Per tile: dict of triangles (point ids), parent (index in the level above), neighbours
         (index in this level, -1: none), max_error, split, sliver and tile (the tile's number)."""
         return self.source.pieces(self.k)
+
+    def sources(self, geotransform):
+        """The pieces as merge.TilePiece, loaded where they are used: the coordinates from geotransform."""
+        return self.source.sources(self.k, geotransform)
 
 
 @dataclass(frozen=True, eq=False)
@@ -91,21 +96,52 @@ class _Tiles:
         return np.concatenate([[0], np.cumsum(self.counts[k - 1])])
 
     def pieces(self, k):
+        for piece in self.sources(k, None):
+            yield piece.arrays(piece.load(piece.tile))
+
+    def sources(self, k, geotransform):
+        """A TilePiece per tile with triangles in level k, in tile order."""
         here, above = self.offsets(k), self.offsets(k - 1) if k > 1 else None
-        for i in range(self.n_tiles):
-            if not self.counts[k - 1, i]:
-                continue
-            a = self.load(i)
-            ids = self.maps[i]
-            n = a[f"neighbours_{k}"].astype(np.int64)
-            nb = np.where(n >= 0, n + here[i], -1)
-            if i in self.links[k - 1]:
-                t, e, other = self.links[k - 1][i]
-                nb[t, e] = other
-            parent = a[f"parent_{k}"].astype(np.int64)
-            yield {"triangles": ids[a[f"triangles_{k}"]], "parent": parent + above[i] if k > 1 else parent,
-                   "neighbours": nb, "max_error": a[f"max_error_{k}"], "split": a[f"split_{k}"],
-                   "sliver": a[f"sliver_{k}"], "tile": np.full(len(parent), i, np.int32)}
+        return [TilePiece(self.load, i, k, self.maps[i], int(here[i]), None if above is None else int(above[i]),
+                          self.links[k - 1].get(i), geotransform)
+                for i in range(self.n_tiles) if self.counts[k - 1, i]]
+
+
+@dataclass(frozen=True, eq=False)
+class TilePiece:
+    """Tile `tile`'s triangles of level k, numbered as in the merged level; small and picklable,
+    so that a worker can load and write them itself (gpkg_rows.write_part)."""
+
+    load: object         # load(tile) -> the tile's result arrays
+    tile: int
+    k: int
+    ids: np.ndarray      # tile point -> merged point id
+    start: int           # the index of the tile's first triangle in the merged level
+    above: object        # the same in the level above (None for level 1)
+    link: object         # (triangle, edge, merged neighbour) across the seams, or None
+    geotransform: tuple  # the whole DEM's, for load()'s coordinates
+
+    def arrays(self, a):
+        """The merged level's arrays for this tile, from its result arrays a."""
+        k = self.k
+        n = a[f"neighbours_{k}"].astype(np.int64)
+        nb = np.where(n >= 0, n + self.start, -1)
+        if self.link is not None:
+            t, e, other = self.link
+            nb[t, e] = other
+        parent = a[f"parent_{k}"].astype(np.int64)
+        return {"triangles": self.ids[a[f"triangles_{k}"]],
+                "parent": parent + self.above if self.above is not None else parent,
+                "neighbours": nb, "max_error": a[f"max_error_{k}"], "split": a[f"split_{k}"],
+                "sliver": a[f"sliver_{k}"], "tile": np.full(len(parent), self.tile, np.int32)}
+
+    def __call__(self):
+        """(arrays, x, y, z) for gpkg_rows.level_rows, the corners indexing the tile's own points."""
+        a = self.load(self.tile)
+        piece = self.arrays(a)
+        piece["corners"] = a[f"triangles_{self.k}"]
+        x, y = post_xy(self.geotransform, a["point_row"], a["point_col"])
+        return piece, x, y, np.asarray(a["point_z"], np.float64)
 
 
 def merge_tiles(load, n_tiles, shape, spacing, tolerances, method, options, tile_size, is_cancelled=None):

@@ -34,6 +34,15 @@ def part_name(base):
     return "." + stem + ".", PART_SUFFIX + extension
 
 
+def part_sibling(part, tag, extension):
+    """The name of another part file beside the part file `part`, for what goes with it: `tag` before its
+    token (unique while `part` is there), `extension` after; remove_stale_parts knows it too."""
+    folder, base = os.path.split(part)
+    head = base[:base.rindex(PART_SUFFIX)]  # ".stem.token"
+    stem, token = head.rsplit(".", 1)
+    return os.path.join(folder, f"{stem}.{tag}.{token}{PART_SUFFIX}{extension}")
+
+
 def check_output_path(path, inputs=(), extensions=(".gpkg",)):
     """Raise InputError if `path` could not be written: call it before long work.
 

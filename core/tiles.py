@@ -7,6 +7,7 @@ fixes every seam's vertices for every level from that seam's profile (seams.py).
 TileTask then holds all a worker needs: it reads its own window through GDAL (run_tile)
 and returns its hierarchy as plain arrays (TileResult), which merge.py joins.
 """
+import functools
 import os
 import tempfile
 import time
@@ -231,6 +232,11 @@ def run_tile(task, is_cancelled=None):
     return TileResult(task.index, task.window, a, dem.warnings)
 
 
+def _load_part(parts, i):
+    """Tile i's result arrays from its part file (picklable with the dict, for the writer's workers)."""
+    return np.load(parts[i])
+
+
 def write_tiled(path, output, tolerances, tile_size, *, band=1, workers=1, scheduler=None, progress=None,
                 is_cancelled=None, log=None, styles=None, **options):
     """Triangulate the DEM at `path` tile by tile and write one GeoPackage `output`; returns the
@@ -275,11 +281,13 @@ def write_tiled(path, output, tolerances, tile_size, *, band=1, workers=1, sched
         # Roughest first (by their seams' vertices): the last tiles to end are then small ones.
         order = sorted(plan.tasks, key=lambda task: -_roughness(task))
         run_tasks(run_tile, order, workers=workers, scheduler=scheduler, is_cancelled=alive, on_result=keep)
-        merged = merge_tiles(lambda i: np.load(parts[i]), len(plan.tasks), plan.dem.shape, plan.dem.spacing,
-                             plan.tolerances, options.get("method", "adaptive"), plan.options, plan.size, alive)
+        merged = merge_tiles(functools.partial(_load_part, parts), len(plan.tasks), plan.dem.shape,
+                             plan.dem.spacing, plan.tolerances, options.get("method", "adaptive"), plan.options,
+                             plan.size, alive)
         alive()
+        # The rows are bound on this machine: with a scheduler, by one process per core here.
         write_geopackage(output, merged, plan.dem, progress=lambda f: progress(0.75 + 0.25 * f),
-                         is_cancelled=alive, log=log, styles=styles)
+                         is_cancelled=alive, log=log, styles=styles, workers=0 if scheduler else workers)
     finally:
         for name in parts.values():
             try:

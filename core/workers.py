@@ -4,9 +4,13 @@
 Tiles are independent once their seams are fixed, so every way gives the same
 results; each result comes back to the caller (on_result) as its tile ends. A cancel
 or a failed tile stops the others: the workers ask a shared flag as the engine asks
-is_cancelled, and what is still queued is dropped.
+is_cancelled, and what is still queued is dropped. The writer's workers, which bind the
+GeoPackage's rows (gpkg_rows.py), run here too, with their results in order (ordered_results).
 """
+import collections
 import concurrent.futures
+import contextlib
+import itertools
 import multiprocessing
 import os
 import signal
@@ -62,7 +66,10 @@ def _in_worker(fn, task):
     return fn(task, _stop.is_set)
 
 
-def _in_processes(fn, tasks, workers, is_cancelled, on_result):
+@contextlib.contextmanager
+def _process_pool(workers):
+    """(pool, stop): `workers` processes and the flag that tells their tasks to stop, set on the way
+    out of the block by an exception (a cancel, a failed task, a closed generator)."""
     # Fresh interpreters (spawn), not forks of this process: a fork would inherit the caller's
     # memory (QGIS's included) and its threads.
     context = multiprocessing.get_context("spawn")
@@ -70,6 +77,15 @@ def _in_processes(fn, tasks, workers, is_cancelled, on_result):
     stop = context.Event()
     with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context, initializer=_start_worker,
                                                 initargs=(stop,)) as pool:
+        try:
+            yield pool, stop
+        except BaseException:
+            stop.set()
+            raise
+
+
+def _in_processes(fn, tasks, workers, is_cancelled, on_result):
+    with _process_pool(workers) as (pool, stop):
         pending = {pool.submit(_in_worker, fn, task) for task in tasks}
         try:
             while pending:
@@ -80,8 +96,36 @@ def _in_processes(fn, tasks, workers, is_cancelled, on_result):
                 if is_cancelled():
                     raise Cancelled()
         except BaseException:
-            stop.set()
             for future in pending:
+                future.cancel()
+            raise
+
+
+def ordered_results(fn, tasks, workers, is_cancelled=None):
+    """fn(task, is_cancelled) for each task of the iterable `tasks`, in `workers` processes; yields
+    the results in the tasks' order. Tasks are drawn a few ahead of the results, so that a lazy
+    iterable's tasks are made (and held) only a few at a time."""
+    is_cancelled = is_cancelled or (lambda: False)
+    tasks = iter(tasks)
+    with _process_pool(workers) as (pool, stop):
+        queued = collections.deque()
+        try:
+            while True:
+                for task in itertools.islice(tasks, 2 * workers - len(queued)):
+                    queued.append(pool.submit(_in_worker, fn, task))
+                if not queued:
+                    return
+                future = queued.popleft()
+                while True:
+                    try:
+                        result = future.result(timeout=_POLL)
+                        break
+                    except concurrent.futures.TimeoutError:
+                        if is_cancelled():
+                            raise Cancelled() from None
+                yield result
+        except BaseException:
+            for future in queued:
                 future.cancel()
             raise
 

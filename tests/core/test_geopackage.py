@@ -17,6 +17,7 @@ import core
 from core import Cancelled, InputError, SPLIT_NAMES, build_hierarchy, read_dem, write_geopackage
 from core import __main__ as cli
 from core import geopackage as gp
+from core import gpkg_rows
 from core.geopackage import check_output_path, plugin_version, read_geopackage
 from core import parse_tolerances
 import data
@@ -31,7 +32,7 @@ QML = "<!DOCTYPE qgis PUBLIC 'http://mrcc.com/qgis.dtd' 'SYSTEM'><qgis version=\
 @pytest.fixture
 def grid(make, tmp_path, monkeypatch):
     """A 3-level grid hierarchy written with a tiny chunk, so that rows cross many chunk borders."""
-    monkeypatch.setattr(gp, "CHUNK", 7)
+    monkeypatch.setattr(gpkg_rows, "CHUNK", 7)
     h = make.grid()
     dem = make.dem(np.zeros(h.shape))
     path = tmp_path / "grid.gpkg"
@@ -104,6 +105,51 @@ def test_round_trip_of_a_real_triangulation(tmp_path, helens_crop):
     assert back.point_filled.any()  # the crop's nodata corner: the file marks filled posts
     assert [r[0] for r in table(str(tmp_path / "h.gpkg"), "SELECT count(*) FROM points WHERE filled = 1")] \
         == [int(h.point_filled.sum())]
+
+
+def every_row(path):
+    """Each table's rows, the R*trees' shadow tables and the contents' counts and extents included."""
+    con = sqlite3.connect(path)
+    try:
+        tables = [n for (n,) in con.execute("SELECT name FROM sqlite_master WHERE type = 'table' AND name NOT IN "
+                                            "('layer_styles', 'sqlite_sequence') AND name NOT LIKE 'rtree_%_geom'")]
+        rows = {t: con.execute(f'SELECT * FROM "{t}" ORDER BY 1').fetchall() for t in tables}
+        rows["gpkg_contents"] = [r[:4] + r[5:] for r in rows["gpkg_contents"]]  # last_change is a time
+        return rows
+    finally:
+        con.close()
+
+
+def test_workers_write_the_same_file_as_one_process(tmp_path, helens_crop, monkeypatch):
+    monkeypatch.setattr(gp, "_PART_ROWS", 100)  # many parts per level, so that their order counts
+    dem = read_dem(helens_crop)
+    h = build_hierarchy(dem.z, dem.valid, dem.spacing, (40, 20, 10, 5))
+    assert h.levels[-1].n_triangles > 1000
+    write_geopackage(tmp_path / "one.gpkg", h, dem, workers=1)
+    write_geopackage(tmp_path / "two.gpkg", h, dem, workers=2)
+    one, two = every_row(tmp_path / "one.gpkg"), every_row(tmp_path / "two.gpkg")
+    assert one.keys() == two.keys() and "rtree_level_4_geom_node" in one
+    for name in one:
+        assert one[name] == two[name], name
+    assert sorted(os.listdir(tmp_path)) == ["one.gpkg", "two.gpkg"]
+
+
+@pytest.mark.parametrize("when", [2, 12])
+def test_a_cancel_while_workers_write_leaves_the_old_file_and_nothing_else(tmp_path, helens_crop, monkeypatch, when):
+    monkeypatch.setattr(gp, "_PART_ROWS", 100)
+    dem = read_dem(helens_crop)
+    h = build_hierarchy(dem.z, dem.valid, dem.spacing, (40, 20, 10))
+    target = old_file(tmp_path)
+    before = target.read_bytes()
+    calls = []
+
+    def is_cancelled():
+        calls.append(1)
+        return len(calls) > when  # asked as each part is copied, and while waiting for one
+    with pytest.raises(Cancelled):
+        write_geopackage(target, h, dem, workers=2, is_cancelled=is_cancelled)
+    assert target.read_bytes() == before
+    assert os.listdir(tmp_path) == ["out.gpkg"]
 
 
 def test_two_triangles_per_level(make, tmp_path):
@@ -385,7 +431,7 @@ def test_failure_mid_write_leaves_the_old_file_and_no_temporary(make, tmp_path, 
 
 
 def test_cancel_mid_write_leaves_the_old_file_and_no_temporary(make, tmp_path, monkeypatch):
-    monkeypatch.setattr(gp, "CHUNK", 5)
+    monkeypatch.setattr(gpkg_rows, "CHUNK", 5)
     target = old_file(tmp_path)
     before = target.read_bytes()
     calls = []

@@ -1,12 +1,14 @@
 # SPDX-License-Identifier: GPL-2.0-or-later
 """Tiled runs: seams that conform at every level, the same output every way it is run, and nothing
 left behind when a tile is cancelled or fails."""
+import functools
 import os
 import sqlite3
 import subprocess
 import sys
 import time
 import uuid
+import zipfile
 
 import numpy as np
 import pytest
@@ -14,7 +16,8 @@ from hypothesis import given, settings, strategies as st
 from osgeo import gdal
 
 import data
-from core import Cancelled, InputError, read_dem, read_geopackage
+import core.tiles
+from core import Cancelled, InputError, read_dem, read_geopackage, write_geopackage
 from core.merge import merge_tiles
 from core.seams import refine_profile
 from core.tiles import bounds, plan_tiles, run_tile, write_tiled
@@ -199,6 +202,34 @@ def test_cancel_after_the_first_tile_leaves_no_output_and_no_part_file(seam_void
         seen.clear()
 
 
+def test_cancel_while_the_workers_write_leaves_no_output_and_no_part_file(seam_voids, tmp_path):
+    out = tmp_path / "cancelled.gpkg"
+    seen = []
+    with pytest.raises(Cancelled):
+        write_tiled(seam_voids, out, [40, 20, 10], 64, workers=2, progress=seen.append,
+                    is_cancelled=lambda: bool(seen) and seen[-1] > 0.8)
+    assert 0.8 < seen[-1] < 1  # in the writing
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_tile_file_failing_in_the_writers_workers_leaves_no_output_and_no_part_file(seam_voids, tmp_path):
+    """The writer's workers load the tiles' results themselves: one that cannot be read fails the write."""
+    plan = plan_tiles(seam_voids, 101, [40, 20])
+    parts = {}
+    for task in plan.tasks:
+        parts[task.index] = str(tmp_path / f"tile{task.index}.npz")
+        np.savez(parts[task.index], **run_tile(task).arrays)
+    m = merge_tiles(functools.partial(core.tiles._load_part, parts), len(parts), plan.dem.shape, plan.dem.spacing,
+                    plan.tolerances, "adaptive", plan.options, 101)
+    with open(parts[len(parts) - 1], "r+b") as f:  # damaged after the merge read it
+        f.truncate(100)
+    out = tmp_path / "out" / "failed.gpkg"
+    out.parent.mkdir()
+    with pytest.raises(zipfile.BadZipFile, match="not a zip file"):  # numpy's, raised in a worker
+        write_geopackage(out, m, plan.dem, workers=2)
+    assert list(out.parent.iterdir()) == []
+
+
 def test_a_long_run_keeps_its_tile_files_from_the_stale_part_clean_up(seam_voids, tmp_path, monkeypatch):
     """The writer's start removes part files untouched for STALE_SECONDS: the run's own tile results,
     written minutes (here: seconds) before, must not look like a killed run's."""
@@ -265,7 +296,7 @@ def test_bad_tiled_runs_are_refused_before_the_work(seam_voids, call, message):
         plan_tiles(seam_voids, call.pop("size"), [40, 20], **call)
 
 
-def test_the_cli_runs_tiles_and_refuses_workers_without_them(seam_voids, tmp_path):
+def test_the_cli_runs_tiles_and_refuses_a_scheduler_without_them(seam_voids, tmp_path):
     env = dict(os.environ, GDAL_PAM_ENABLED="NO")
     out = tmp_path / "cli.gpkg"
     done = subprocess.run([sys.executable, "-m", "core", seam_voids, str(out), "--tolerances", "40,20",
@@ -273,10 +304,13 @@ def test_the_cli_runs_tiles_and_refuses_workers_without_them(seam_voids, tmp_pat
                           env=env, stdin=subprocess.DEVNULL)
     assert done.returncode == 0, done.stderr
     assert "level 2: tolerance 20" in done.stdout
-    refused = subprocess.run([sys.executable, "-m", "core", seam_voids, str(tmp_path / "x.gpkg"), "--tolerances",
-                              "40", "--workers", "2"], cwd=REPO, capture_output=True, text=True, env=env,
-                             stdin=subprocess.DEVNULL)
-    assert refused.returncode == 2 and "expected --tile-size too" in refused.stderr
+    for extra, message in ((["--scheduler", "tcp://127.0.0.1:1"], "expected --tile-size too"),
+                           (["--workers", "-1"], "workers: expected 0 (one per core) or a whole number")):
+        refused = subprocess.run([sys.executable, "-m", "core", seam_voids, str(tmp_path / "x.gpkg"), "--tolerances",
+                                  "40", *extra], cwd=REPO, capture_output=True, text=True, env=env,
+                                 stdin=subprocess.DEVNULL)
+        assert refused.returncode == 2 and message in refused.stderr, refused.stderr
+    assert not (tmp_path / "x.gpkg").exists()
 
 
 def test_an_untiled_run_does_not_import_dask(tmp_path):

@@ -1,0 +1,231 @@
+# SPDX-License-Identifier: GPL-2.0-or-later
+"""The GeoPackage's rows, built from numpy arrays and bound into SQLite.
+
+Binding a row's values from Python is most of a write. With worker processes, each
+binds a part of a table (a tile's triangles of one level, or a run of rows) into a part
+file of its own, and the writer copies it into the GeoPackage with one INSERT ... SELECT,
+which SQLite runs about ten times faster than Python binds the same rows.
+"""
+import itertools
+import os
+import sqlite3
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import Cancelled
+from .hierarchy import SPLIT_NAMES
+
+CHUNK = 50_000  # rows built at a time: bounds memory, and how often is_cancelled() is asked
+# Rows per INSERT: binding a row's values from Python costs more than SQLite storing it, and one
+# statement of many rows pays the per-statement part once (1.5x faster than executemany, measured).
+# 64 rows of 13 values stay under the 999 variables the oldest SQLite builds allow.
+ROWS_PER_INSERT = 64
+_PART_CHUNK = 10_000  # a writer's worker builds fewer rows at a time: it is one of several processes
+GEOMETRY_COLUMN = "geom"
+
+# GeoPackage geometry blobs: 8-byte GP header (little endian, flags 0x01 = no envelope),
+# then ISO WKB. Packed (numpy's default), so one record is one blob. No envelope: the spec
+# makes it optional, GDAL and QGIS take a layer's extent from gpkg_contents and each feature's
+# box from the R*tree or the WKB, and 32 bytes of 149 per triangle is a fifth of the file.
+_TRIANGLE = np.dtype([("gp", "S2"), ("version", "u1"), ("flags", "u1"), ("srs_id", "<i4"),
+                      ("order", "u1"), ("type", "<u4"), ("rings", "<u4"),
+                      ("count", "<u4"), ("xyz", "<f8", (4, 3))])
+_POINT = np.dtype([("gp", "S2"), ("version", "u1"), ("flags", "u1"), ("srs_id", "<i4"),
+                   ("order", "u1"), ("type", "<u4"), ("xyz", "<f8", 3)])
+_WKB_TRIANGLE = np.dtype([("order", "u1"), ("type", "<u4"), ("rings", "<u4"), ("count", "<u4"),
+                          ("xyz", "<f8", (4, 3))])
+_WKB_POLYGON_Z, _WKB_POINT_Z = 1003, 1001
+
+
+def level_rows(piece, x, y, z, level_offset, start, above, srs_id, tiled, chunk=CHUNK):
+    """(rows, boxes) per chunk of the rows start, start + 1, ... of a level; boxes: minx, maxx, miny, maxy.
+
+    piece: triangles (point ids), parent (index in the level above), neighbours (index in this
+    level, -1: none), max_error, sliver, split, and tile when tiled; corners, when there, index
+    x, y, z in place of triangles. A level's tri_ids are level_offset + index + 1; above: the level
+    above's offset, None for level 1 (no parents)."""
+    names = np.array(SPLIT_NAMES, dtype=object)
+    corners = piece.get("corners", piece["triangles"])
+    n = len(piece["triangles"])
+    for a in range(0, n, chunk):
+        b = min(a + chunk, n)
+        c = np.asarray(corners[a:b], np.int64)
+        cx, cy = x[c], y[c]
+        box = np.stack([cx.min(1), cx.max(1), cy.min(1), cy.max(1)], axis=1)
+        blobs = _triangle_blobs(cx, cy, z[c], srs_id)
+        ids = np.arange(level_offset + start + a + 1, level_offset + start + b + 1).tolist()
+        parent = [None] * (b - a) if above is None else _ids(piece["parent"][a:b], above)
+        nbr = np.asarray(piece["neighbours"][a:b])
+        v = (np.asarray(piece["triangles"][a:b], np.int64) + 1).T.tolist()
+        columns = [ids, blobs, ids, parent, _ids(nbr[:, 0], level_offset), _ids(nbr[:, 1], level_offset),
+                   _ids(nbr[:, 2], level_offset), v[0], v[1], v[2],
+                   np.asarray(piece["max_error"][a:b], np.float64).tolist(),
+                   np.asarray(piece["sliver"][a:b], np.float64).tolist(),
+                   names[np.asarray(piece["split"][a:b], np.intp)].tolist()]
+        if tiled:
+            columns.append(piece["tile"][a:b].tolist())
+        yield zip(*columns), box
+
+
+def point_rows(points, x, y, start, srs_id, chunk=CHUNK):
+    """(rows, boxes) per chunk of the points start + 1, start + 2, ...: points holds row, col,
+    level, filled and z, x and y their coordinates."""
+    n = len(x)
+    for a in range(0, n, chunk):
+        b = min(a + chunk, n)
+        record = np.zeros(b - a, _POINT)
+        record["gp"], record["flags"], record["srs_id"] = b"GP", 0x01, srs_id
+        record["order"], record["type"] = 1, _WKB_POINT_Z
+        record["xyz"] = np.stack([x[a:b], y[a:b], points["z"][a:b]], axis=1)
+        ids = np.arange(start + a + 1, start + b + 1).tolist()
+        rows = zip(ids, split_records(record), ids, points["row"][a:b].tolist(), points["col"][a:b].tolist(),
+                   points["level"][a:b].tolist(), np.asarray(points["filled"][a:b]).astype(np.int8).tolist(),
+                   np.asarray(points["z"][a:b], np.float64).tolist())
+        yield rows, np.stack([x[a:b], x[a:b], y[a:b], y[a:b]], axis=1)
+
+
+def bind_rows(con, table, columns, rows, n):
+    """Insert n rows (tuples of fid, geometry, then the columns' values) into `table`."""
+    width = len(columns) + 2
+    row = f'({", ".join("?" * width)})'
+    sql = f'INSERT INTO "{table}" (fid, {GEOMETRY_COLUMN}, {", ".join(columns)}) VALUES '
+    values = list(itertools.chain.from_iterable(rows))
+    whole = n // ROWS_PER_INSERT * ROWS_PER_INSERT * width
+    step = ROWS_PER_INSERT * width
+    con.executemany(sql + ", ".join([row] * ROWS_PER_INSERT), (values[i:i + step] for i in range(0, whole, step)))
+    if whole < len(values):
+        con.execute(sql + ", ".join([row] * ((len(values) - whole) // width)), values[whole:])
+
+
+@dataclass(frozen=True)
+class Bound:
+    """Rows bound here, in the writer's process."""
+
+    rows: object
+    box: np.ndarray
+
+    def insert(self, con, table, columns):
+        """Insert the rows; their boxes."""
+        bind_rows(con, table, columns, self.rows, len(self.box))
+        return self.box
+
+
+@dataclass(frozen=True)
+class Copied:
+    """Rows a worker bound into the part file `path` (write_part): copied, then the file removed."""
+
+    path: str
+
+    def insert(self, con, table, columns):
+        con.execute("COMMIT")  # SQLite refuses ATTACH inside a transaction
+        con.execute("ATTACH DATABASE ? AS part", (self.path,))
+        try:
+            # The very statement SQLite copies as stored records, without decoding them: the part's
+            # table is the target's (create_part), no column list, no ORDER BY (it goes in fid order).
+            con.execute(f'INSERT INTO "{table}" SELECT * FROM part.rows')
+            (data,) = con.execute("SELECT data FROM part.boxes").fetchone()
+        finally:
+            con.execute("DETACH DATABASE part")
+        con.execute("BEGIN")
+        os.remove(self.path)
+        return np.frombuffer(data, np.float64).reshape(-1, 4)
+
+
+def create_part(con, table):
+    """The CREATE TABLE of a part table `rows` with the columns, types and constraints of `table`."""
+    (sql,) = con.execute("SELECT sql FROM sqlite_master WHERE type = 'table' AND name = ?", (table,)).fetchone()
+    head = f'CREATE TABLE "{table}"'
+    if not sql.startswith(head):
+        raise ValueError(f"{table}: expected its CREATE TABLE to start with {head}, got {sql[:60]!r}")
+    return "CREATE TABLE rows" + sql[len(head):]
+
+
+@dataclass(frozen=True)
+class PartJob:
+    """What a worker binds into its part file: the chunks of rows(*source(), *args).
+
+    rows: level_rows or point_rows; source() gives their data (loaded in the worker: a tile's
+    from its file, merge.TilePiece), args the numbers after it."""
+
+    rows: object
+    source: object
+    args: tuple
+    columns: tuple
+    create: str         # the target table's CREATE TABLE, for a part table of the same columns
+    path: str
+
+
+def write_part(job, is_cancelled):
+    """In a worker: bind the job's rows into a new SQLite file at job.path, with their boxes."""
+    con = sqlite3.connect(job.path, isolation_level=None)
+    try:
+        con.execute("PRAGMA journal_mode = OFF")  # a scratch file, removed on any failure
+        con.execute("PRAGMA synchronous = OFF")
+        con.execute(job.create)
+        con.execute("CREATE TABLE boxes (data BLOB)")
+        con.execute("BEGIN")
+        boxes = []
+        for rows, box in job.rows(*job.source(), *job.args, chunk=_PART_CHUNK):
+            if is_cancelled():
+                raise Cancelled()
+            bind_rows(con, "rows", job.columns, rows, len(box))
+            boxes.append(box)
+        data = np.concatenate(boxes) if boxes else np.zeros((0, 4))
+        con.execute("INSERT INTO boxes VALUES (?)", (np.ascontiguousarray(data, np.float64).tobytes(),))
+        con.execute("COMMIT")
+    except BaseException:
+        con.close()
+        try:
+            os.remove(job.path)
+        except OSError:
+            pass
+        raise
+    con.close()
+    return job.path
+
+
+@dataclass(frozen=True)
+class Loaded:
+    """A source whose data travels with the job (an untiled level's rows, a run of points)."""
+
+    data: tuple
+
+    def __call__(self):
+        return self.data
+
+
+def triangle_wkb(x, y, z):
+    """ISO WKB POLYGON Z of triangles from (n, 3) vertex coordinates, one bytes object each."""
+    record = np.zeros(len(x), _WKB_TRIANGLE)
+    record["order"], record["type"], record["rings"], record["count"] = 1, _WKB_POLYGON_Z, 1, 4
+    xyz = record["xyz"]
+    xyz[:, :3, 0], xyz[:, :3, 1], xyz[:, :3, 2] = x, y, z
+    xyz[:, 3] = xyz[:, 0]  # the ring is closed
+    return split_records(record)
+
+
+def _triangle_blobs(x, y, z, srs_id):
+    """GeoPackage blobs of POLYGON Z triangles from (n, 3) vertex coordinates."""
+    record = np.zeros(len(x), _TRIANGLE)
+    record["gp"], record["flags"], record["srs_id"] = b"GP", 0x01, srs_id
+    record["order"], record["type"], record["rings"], record["count"] = 1, _WKB_POLYGON_Z, 1, 4
+    xyz = record["xyz"]
+    xyz[:, :3, 0], xyz[:, :3, 1], xyz[:, :3, 2] = x, y, z
+    xyz[:, 3] = xyz[:, 0]  # the ring is closed
+    return split_records(record)
+
+
+def split_records(record):
+    """One bytes object per record."""
+    data, size = record.tobytes(), record.dtype.itemsize
+    return [data[i:i + size] for i in range(0, len(data), size)]
+
+
+def _ids(index, offset):
+    """0-based indices into a level whose first tri_id is offset + 1; -1 -> NULL."""
+    index = np.asarray(index, np.int64)
+    ids = (index + (offset + 1)).tolist()
+    for i in np.flatnonzero(index < 0).tolist():  # few: the border's neighbours, level 1's parents
+        ids[i] = None
+    return ids

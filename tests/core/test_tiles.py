@@ -304,6 +304,11 @@ def test_the_cli_runs_tiles_and_refuses_a_scheduler_without_them(seam_voids, tmp
                           env=env, stdin=subprocess.DEVNULL)
     assert done.returncode == 0, done.stderr
     assert "level 2: tolerance 20" in done.stdout
+    untiled = subprocess.run([sys.executable, "-m", "core", seam_voids, str(tmp_path / "untiled.gpkg"), "--tolerances",
+                              "40,20", "--workers", "2"], cwd=REPO, capture_output=True, text=True, env=env,
+                             stdin=subprocess.DEVNULL)  # without tiles, workers bind the rows
+    assert untiled.returncode == 0, untiled.stderr
+    assert read_geopackage(tmp_path / "untiled.gpkg").levels[-1].n_triangles > 0
     for extra, message in ((["--scheduler", "tcp://127.0.0.1:1"], "expected --tile-size too"),
                            (["--workers", "-1"], "workers: expected 0 (one per core) or a whole number")):
         refused = subprocess.run([sys.executable, "-m", "core", seam_voids, str(tmp_path / "x.gpkg"), "--tolerances",

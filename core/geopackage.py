@@ -27,7 +27,7 @@ from osgeo import gdal, ogr, osr
 from .errors import Cancelled, InputError
 from .gpkg_rows import (CHUNK, GEOMETRY_COLUMN, Bound, Copied, Loaded, PartJob, create_part, level_rows,
                         point_rows, split_records, write_part)
-from .hierarchy import SPLIT_NAMES, Hierarchy, Level
+from .hierarchy import LEVEL_ARRAYS, SPLIT_NAMES, Hierarchy, Level
 from .safe_output import check_output_path, part_sibling, written_atomically
 from .workers import ordered_results
 from .styles import level_style
@@ -223,10 +223,11 @@ class _Writer:
             return
         # Workers bind the rows into part files, copied here in order: a part is being bound while
         # the one before it is copied.
-        paths = [[part_sibling(self.tmp, f"{table}-{j}", ".sqlite") for j in range(count)]
-                 for table, count in zip(tables, self._part_counts())]
+        parts = self._parts()
+        paths = [[part_sibling(self.tmp, f"{table}-{j}", ".sqlite") for j in range(len(p))]
+                 for table, p in zip(tables, parts)]
         creates = [create_part(con, table) for table in tables]
-        done = ordered_results(write_part, self._part_jobs(columns, creates, srs_id, paths), self.workers,
+        done = ordered_results(write_part, self._part_jobs(parts, columns, creates, srs_id, paths), self.workers,
                                self.is_cancelled)
         try:
             yield [(Copied(next(done)) for _ in names) for names in paths]
@@ -238,35 +239,33 @@ class _Writer:
                 except OSError:
                     pass
 
-    def _part_counts(self):
-        """The number of the workers' parts of each level, then of the points."""
-        counts = [len(level.sources(self.dem.geotransform)) if hasattr(level, "sources")
-                  else -(-level.n_triangles // _PART_ROWS) for level in self.h.levels]
-        return counts + [-(-self.h.n_points // _PART_ROWS)]
+    def _parts(self):
+        """Per level, then for the points, what each of the workers' parts holds: a merged level's
+        tile pieces (merge.TilePiece), or the first row of a run of _PART_ROWS rows."""
+        parts = [level.sources(self.dem.geotransform) if hasattr(level, "sources")
+                 else range(0, level.n_triangles, _PART_ROWS) for level in self.h.levels]
+        return parts + [range(0, self.h.n_points, _PART_ROWS)]
 
-    def _part_jobs(self, columns, creates, srs_id, paths):
-        """The workers' PartJobs, table after table (paths: each table's part files), made as they are drawn."""
+    def _part_jobs(self, parts, columns, creates, srs_id, paths):
+        """The workers' PartJobs, table after table, made as they are drawn."""
         for k, level in enumerate(self.h.levels):
-            offset, above, make = int(self.offsets[k]), int(self.offsets[k - 1]) if k else None, iter(paths[k])
-            if hasattr(level, "sources"):  # a merged level: each tile's piece is loaded by its worker
-                for piece in level.sources(self.dem.geotransform):
-                    yield PartJob(level_rows, piece, (offset, piece.start, above, srs_id[k], bool(self.tile_size)),
-                                  columns[k], creates[k], next(make))
-                continue
-            t = np.asarray(level.triangles)
-            for a in range(0, level.n_triangles, _PART_ROWS):
-                b = min(a + _PART_ROWS, level.n_triangles)
-                corners = t[a:b].astype(np.int64)
-                piece = {name: getattr(level, name)[a:b] for name in _LEVEL_ARRAYS}
-                piece["corners"] = np.arange(3 * (b - a)).reshape(-1, 3)
+            offset, above = int(self.offsets[k]), int(self.offsets[k - 1]) if k else None
+            for part, path in zip(parts[k], paths[k]):
+                if hasattr(level, "sources"):  # a merged level: each tile's piece is loaded by its worker
+                    yield PartJob(level_rows, part, (offset, part.start, above, srs_id[k], bool(self.tile_size)),
+                                  columns[k], creates[k], path)
+                    continue
+                b = min(part + _PART_ROWS, level.n_triangles)
+                piece = {name: getattr(level, name)[part:b] for name in LEVEL_ARRAYS}
+                corners = piece["triangles"].astype(np.int64)
+                piece["corners"] = np.arange(3 * (b - part)).reshape(-1, 3)
                 data = (piece, self.x[corners].ravel(), self.y[corners].ravel(), self.z[corners].ravel())
-                yield PartJob(level_rows, Loaded(data), (offset, a, above, srs_id[k], False), columns[k], creates[k],
-                              next(make))
-        make = iter(paths[-1])
-        for a in range(0, self.h.n_points, _PART_ROWS):
+                yield PartJob(level_rows, Loaded(data), (offset, part, above, srs_id[k], False), columns[k],
+                              creates[k], path)
+        for a, path in zip(parts[-1], paths[-1]):
             b = min(a + _PART_ROWS, self.h.n_points)
             yield PartJob(point_rows, Loaded((self._points(a, b), self.x[a:b], self.y[a:b])), (a, srs_id[-1]),
-                          columns[-1], creates[-1], next(make))
+                          columns[-1], creates[-1], path)
 
     def _points(self, a, b):
         h = self.h
@@ -409,7 +408,6 @@ class _Writer:
             start += len(piece["triangles"])
 
 
-_LEVEL_ARRAYS = ("triangles", "parent", "neighbours", "max_error", "sliver", "split")
 _PART_ROWS = 2 * CHUNK  # rows of an untiled level per worker's part: small parts share the work out evenly
 _INDEX_SHARE = 0.25  # building an R*tree in bulk costs about a quarter of inserting its rows (measured)
 
@@ -419,8 +417,7 @@ def _pieces(level):
     if hasattr(level, "pieces"):
         yield from level.pieces()
     else:
-        yield {"triangles": level.triangles, "parent": level.parent, "neighbours": level.neighbours,
-               "max_error": level.max_error, "sliver": level.sliver, "split": level.split}
+        yield {name: getattr(level, name) for name in LEVEL_ARRAYS}
 
 
 _JSON_PAIRS = 1 << 20

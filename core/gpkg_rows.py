@@ -28,13 +28,12 @@ GEOMETRY_COLUMN = "geom"
 # then ISO WKB. Packed (numpy's default), so one record is one blob. No envelope: the spec
 # makes it optional, GDAL and QGIS take a layer's extent from gpkg_contents and each feature's
 # box from the R*tree or the WKB, and 32 bytes of 149 per triangle is a fifth of the file.
-_TRIANGLE = np.dtype([("gp", "S2"), ("version", "u1"), ("flags", "u1"), ("srs_id", "<i4"),
-                      ("order", "u1"), ("type", "<u4"), ("rings", "<u4"),
-                      ("count", "<u4"), ("xyz", "<f8", (4, 3))])
-_POINT = np.dtype([("gp", "S2"), ("version", "u1"), ("flags", "u1"), ("srs_id", "<i4"),
-                   ("order", "u1"), ("type", "<u4"), ("xyz", "<f8", 3)])
 _WKB_TRIANGLE = np.dtype([("order", "u1"), ("type", "<u4"), ("rings", "<u4"), ("count", "<u4"),
                           ("xyz", "<f8", (4, 3))])
+_TRIANGLE = np.dtype([("gp", "S2"), ("version", "u1"), ("flags", "u1"), ("srs_id", "<i4"),
+                      ("wkb", _WKB_TRIANGLE)])
+_POINT = np.dtype([("gp", "S2"), ("version", "u1"), ("flags", "u1"), ("srs_id", "<i4"),
+                   ("order", "u1"), ("type", "<u4"), ("xyz", "<f8", 3)])
 _WKB_POLYGON_Z, _WKB_POINT_Z = 1003, 1001
 
 
@@ -198,10 +197,7 @@ class Loaded:
 def triangle_wkb(x, y, z):
     """ISO WKB POLYGON Z of triangles from (n, 3) vertex coordinates, one bytes object each."""
     record = np.zeros(len(x), _WKB_TRIANGLE)
-    record["order"], record["type"], record["rings"], record["count"] = 1, _WKB_POLYGON_Z, 1, 4
-    xyz = record["xyz"]
-    xyz[:, :3, 0], xyz[:, :3, 1], xyz[:, :3, 2] = x, y, z
-    xyz[:, 3] = xyz[:, 0]  # the ring is closed
+    _fill_wkb(record, x, y, z)
     return split_records(record)
 
 
@@ -209,11 +205,15 @@ def _triangle_blobs(x, y, z, srs_id):
     """GeoPackage blobs of POLYGON Z triangles from (n, 3) vertex coordinates."""
     record = np.zeros(len(x), _TRIANGLE)
     record["gp"], record["flags"], record["srs_id"] = b"GP", 0x01, srs_id
-    record["order"], record["type"], record["rings"], record["count"] = 1, _WKB_POLYGON_Z, 1, 4
-    xyz = record["xyz"]
+    _fill_wkb(record["wkb"], x, y, z)
+    return split_records(record)
+
+
+def _fill_wkb(wkb, x, y, z):
+    wkb["order"], wkb["type"], wkb["rings"], wkb["count"] = 1, _WKB_POLYGON_Z, 1, 4
+    xyz = wkb["xyz"]
     xyz[:, :3, 0], xyz[:, :3, 1], xyz[:, :3, 2] = x, y, z
     xyz[:, 3] = xyz[:, 0]  # the ring is closed
-    return split_records(record)
 
 
 def split_records(record):

@@ -15,6 +15,8 @@ import numpy as np
 # trading the diagonal of two triangles of the same parent).
 SPLIT_NAMES = ("initial", "centre", "edge_centre", "edge", "two_edges", "three_edges", "flipped")
 INITIAL, CENTRE, EDGE_CENTRE, EDGE, TWO_EDGES, THREE_EDGES, FLIPPED = range(len(SPLIT_NAMES))
+# A Level's arrays with one entry per triangle.
+LEVEL_ARRAYS = ("triangles", "parent", "neighbours", "max_error", "split", "sliver")
 
 
 @dataclass(frozen=True, eq=False)

@@ -16,7 +16,7 @@ import numpy as np
 
 from .dem import post_xy
 from .errors import Cancelled
-from .hierarchy import Hierarchy, Level
+from .hierarchy import LEVEL_ARRAYS, Hierarchy, Level
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,11 +72,8 @@ class MergedHierarchy:
         levels = []
         for lv in self.levels:
             parts = list(lv.pieces())
-            cat = {name: np.concatenate([p[name] for p in parts]) if parts else None
-                   for name in ("triangles", "parent", "neighbours", "max_error", "split", "sliver")}
-            levels.append(Level(tolerance=lv.tolerance, triangles=cat["triangles"], parent=cat["parent"],
-                                neighbours=cat["neighbours"], max_error=cat["max_error"], split=cat["split"],
-                                sliver=cat["sliver"], n_points=lv.n_points, error=lv.error, rmse=lv.rmse,
+            cat = {name: np.concatenate([p[name] for p in parts]) if parts else None for name in LEVEL_ARRAYS}
+            levels.append(Level(tolerance=lv.tolerance, **cat, n_points=lv.n_points, error=lv.error, rmse=lv.rmse,
                                 met=lv.met, mean_children=lv.mean_children, passes=lv.passes, created=lv.created))
         return Hierarchy(shape=self.shape, spacing=self.spacing, point_row=self.point_row, point_col=self.point_col,
                          point_z=self.point_z, point_level=self.point_level, point_filled=self.point_filled,

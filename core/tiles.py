@@ -17,6 +17,7 @@ import numpy as np
 
 from .dem import read_dem
 from .errors import Cancelled, InputError
+from .hierarchy import LEVEL_ARRAYS
 from .merge import merge_tiles
 from .safe_output import check_output_path, part_name, remove_stale_parts
 from .workers import check_workers, run_tasks
@@ -188,9 +189,6 @@ class TileResult:
     # triangles_k, parent_k, neighbours_k, max_error_k, split_k, sliver_k; and per level: n_triangles,
     # error, met, passes, created, sse, cnt (cnt: posts counted for the RMSE, vertices left out)
     warnings: tuple = ()
-
-
-LEVEL_ARRAYS = ("triangles", "parent", "neighbours", "max_error", "split", "sliver")
 
 
 def run_tile(task, is_cancelled=None):

@@ -81,24 +81,22 @@ def _process_pool(workers):
             yield pool, stop
         except BaseException:
             stop.set()
+            # cancel_futures, not each future's cancel(): Python 3.11's pool can miss the last wake-up
+            # after futures cancelled one by one, and its shutdown then waits for ever.
+            pool.shutdown(wait=True, cancel_futures=True)
             raise
 
 
 def _in_processes(fn, tasks, workers, is_cancelled, on_result):
-    with _process_pool(workers) as (pool, stop):
+    with _process_pool(workers) as (pool, _):
         pending = {pool.submit(_in_worker, fn, task) for task in tasks}
-        try:
-            while pending:
-                done, pending = concurrent.futures.wait(pending, timeout=_POLL,
-                                                        return_when=concurrent.futures.FIRST_COMPLETED)
-                for future in done:
-                    on_result(future.result())
-                if is_cancelled():
-                    raise Cancelled()
-        except BaseException:
-            for future in pending:
-                future.cancel()
-            raise
+        while pending:
+            done, pending = concurrent.futures.wait(pending, timeout=_POLL,
+                                                    return_when=concurrent.futures.FIRST_COMPLETED)
+            for future in done:
+                on_result(future.result())
+            if is_cancelled():
+                raise Cancelled()
 
 
 def ordered_results(fn, tasks, workers, is_cancelled=None):
@@ -107,27 +105,22 @@ def ordered_results(fn, tasks, workers, is_cancelled=None):
     iterable's tasks are made (and held) only a few at a time."""
     is_cancelled = is_cancelled or (lambda: False)
     tasks = iter(tasks)
-    with _process_pool(workers) as (pool, stop):
+    with _process_pool(workers) as (pool, _):
         queued = collections.deque()
-        try:
+        while True:
+            for task in itertools.islice(tasks, 2 * workers - len(queued)):
+                queued.append(pool.submit(_in_worker, fn, task))
+            if not queued:
+                return
+            future = queued.popleft()
             while True:
-                for task in itertools.islice(tasks, 2 * workers - len(queued)):
-                    queued.append(pool.submit(_in_worker, fn, task))
-                if not queued:
-                    return
-                future = queued.popleft()
-                while True:
-                    try:
-                        result = future.result(timeout=_POLL)
-                        break
-                    except concurrent.futures.TimeoutError:
-                        if is_cancelled():
-                            raise Cancelled() from None
-                yield result
-        except BaseException:
-            for future in queued:
-                future.cancel()
-            raise
+                try:
+                    result = future.result(timeout=_POLL)
+                    break
+                except concurrent.futures.TimeoutError:
+                    if is_cancelled():
+                        raise Cancelled() from None
+            yield result
 
 
 def python_executable():

@@ -44,7 +44,13 @@ def main(argv=None):
     if with_anchors and not anchors.available():
         sys.exit("bench: pydelatin and pymartini are missing: run `make bench`, which installs them in a venv, "
                  "or pass --no-anchors")
-    work = tempfile.mkdtemp(prefix="aht-bench-")
+    # The runs' files (hundreds of MB) go with the folder, whatever happens.
+    with tempfile.TemporaryDirectory(prefix="aht-bench-") as work:
+        measure(out, smoke, repeat, with_anchors, work)
+
+
+def measure(out, smoke, repeat, with_anchors, work):
+    """Every section of benchmarks.md, written into `out`; the runs' files into `work`."""
     started = time.time()
     doc = Document(smoke, repeat, with_anchors)
 

@@ -6,6 +6,7 @@ import os
 import re
 import subprocess
 import sys
+import tempfile
 
 import pytest
 
@@ -15,13 +16,20 @@ OUT = os.path.join(REPO, "build", "bench-smoke")
 
 @pytest.fixture(scope="module")
 def smoke():
+    before = _work_folders()
     done = subprocess.run([sys.executable, "bench/run_all.py", "--smoke"], cwd=REPO, capture_output=True,
                           text=True, stdin=subprocess.DEVNULL, timeout=900)
     assert done.returncode == 0, done.stderr[-3000:]
+    # Its runs' files go with its work folder (they were left in /tmp, 774 MB a full run).
+    assert _work_folders() <= before, "the bench left its work folder behind"
     with open(os.path.join(OUT, "benchmarks.md"), encoding="utf-8") as f:
         text = f.read()
     left_out = re.search(r"bench: (cannot install .*)", done.stderr)
     return text, left_out.group(1) if left_out else None
+
+
+def _work_folders():
+    return {name for name in os.listdir(tempfile.gettempdir()) if name.startswith("aht-bench-")}
 
 
 def test_our_own_benchmarks_write_the_paper_tables_and_the_writer(smoke):

@@ -49,7 +49,25 @@ def timed(command, env=None, tree=False):
 
 
 def _descendants(root):
-    """root and every process below it, from /proc."""
+    """root and every process below it, from /proc: each thread's children file where the kernel
+    has them (a few reads, where listing all of /proc 20 times a second took 4 % of a core while the
+    run needs both), else every process's parent."""
+    if not os.path.exists(f"/proc/{root}/task/{root}/children"):
+        return _descendants_by_parent(root)
+    found, todo = [], [root]
+    while todo:
+        pid = todo.pop()
+        found.append(pid)
+        try:
+            for task in os.listdir(f"/proc/{pid}/task"):
+                with open(f"/proc/{pid}/task/{task}/children") as f:
+                    todo.extend(int(child) for child in f.read().split())
+        except OSError:  # it has just ended
+            pass
+    return found
+
+
+def _descendants_by_parent(root):
     children = {}
     for name in os.listdir("/proc"):
         if name.isdigit():

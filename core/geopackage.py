@@ -227,8 +227,11 @@ class _Writer:
         paths = [[part_sibling(self.tmp, f"{table}-{j}", ".sqlite") for j in range(len(p))]
                  for table, p in zip(tables, parts)]
         creates = [create_part(con, table) for table in tables]
+        # A tiled run's parts are small jobs (a tile's piece, its rows loaded by the worker): the workers
+        # may then bind far ahead, through the R*trees and indexes this process builds meanwhile. An
+        # untiled level's jobs carry their rows, held here until sent: a few at a time.
         done = ordered_results(write_part, self._part_jobs(parts, columns, creates, srs_id, paths), self.workers,
-                               self.is_cancelled)
+                               self.is_cancelled, ahead=_TILED_AHEAD if self.tile_size else 2)
         try:
             yield [(Copied(next(done)) for _ in names) for names in paths]
         finally:
@@ -408,6 +411,9 @@ class _Writer:
             start += len(piece["triangles"])
 
 
+# Parts a tiled run's workers may bind ahead of the copy, per worker: on the Borneo strip's writer,
+# 2 left them waiting 12 s for this process (41 s instead of 46 s with 16); the parts wait on disk.
+_TILED_AHEAD = 16
 _PART_ROWS = 2 * CHUNK  # rows of an untiled level per worker's part: small parts share the work out evenly
 _INDEX_SHARE = 0.25  # building an R*tree in bulk costs about a quarter of inserting its rows (measured)
 

@@ -99,16 +99,16 @@ def _in_processes(fn, tasks, workers, is_cancelled, on_result):
                 raise Cancelled()
 
 
-def ordered_results(fn, tasks, workers, is_cancelled=None):
+def ordered_results(fn, tasks, workers, is_cancelled=None, ahead=2):
     """fn(task, is_cancelled) for each task of the iterable `tasks`, in `workers` processes; yields
-    the results in the tasks' order. Tasks are drawn a few ahead of the results, so that a lazy
-    iterable's tasks are made (and held) only a few at a time."""
+    the results in the tasks' order. Tasks are drawn at most `ahead` per worker ahead of the results,
+    so that a lazy iterable's tasks are made (and held) only a few at a time."""
     is_cancelled = is_cancelled or (lambda: False)
     tasks = iter(tasks)
     with _process_pool(workers) as (pool, _):
         queued = collections.deque()
         while True:
-            for task in itertools.islice(tasks, 2 * workers - len(queued)):
+            for task in itertools.islice(tasks, ahead * workers - len(queued)):
                 queued.append(pool.submit(_in_worker, fn, task))
             if not queued:
                 return

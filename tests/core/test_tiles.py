@@ -22,6 +22,7 @@ from core.merge import merge_tiles
 from core.seams import refine_profile
 from core.tiles import bounds, plan_tiles, run_tile, write_tiled
 from core.triangulate import build_hierarchy
+from core.workers import ordered_results
 from invariants import check_hierarchy
 from part_files import part_files
 from test_random_terrain import nodata, terrain
@@ -283,6 +284,25 @@ def test_a_failed_tile_on_a_cluster_leaves_no_output(failing_tile, tmp_path):
         with pytest.raises(InputError, match="GDAL could not read"):
             write_tiled(str(failing_tile), out, [40, 20, 10], 101, cell=16, scheduler=local.scheduler_address)
     assert list(out.parent.iterdir()) == []
+
+
+def _square(task, is_cancelled):
+    return task * task
+
+
+@pytest.mark.parametrize("ahead", [1, 16])
+def test_ordered_results_come_in_order_drawing_at_most_ahead_per_worker(ahead):
+    drawn = []
+
+    def tasks():
+        for i in range(40):
+            drawn.append(i)
+            yield i
+    results = ordered_results(_square, tasks(), 2, ahead=ahead)
+    first = next(results)
+    # A lazy iterable's tasks are made only so far ahead: an untiled level's carry their rows.
+    assert len(drawn) == 2 * ahead
+    assert [first] + list(results) == [i * i for i in range(40)]
 
 
 @pytest.mark.parametrize("call, message", [

@@ -10,6 +10,7 @@ GeoPackage's rows (gpkg_rows.py), run here too, with their results in order (ord
 import collections
 import concurrent.futures
 import contextlib
+import ctypes
 import itertools
 import multiprocessing
 import os
@@ -183,6 +184,7 @@ def _on_cluster(fn, tasks, address, is_cancelled, on_result):
 def _on_dask_worker(fn, task, name):
     import distributed
 
+    _adaptive_malloc()
     stop = distributed.Event(name)
     last = [0.0, False]
 
@@ -192,3 +194,29 @@ def _on_dask_worker(fn, task, name):
             last[:] = [now, stop.is_set()]
         return last[1]
     return fn(task, is_cancelled)
+
+
+# glibc's mallopt() parameters (malloc.h), and the largest mmap threshold its adaptive rule reaches
+# on 64-bit systems (DEFAULT_MMAP_THRESHOLD_MAX), with the trim threshold it then sets, twice that.
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+_MMAP_THRESHOLD_MAX = 32 << 20
+_malloc_set = False
+
+
+def _adaptive_malloc():
+    """Undo, in this process, what Dask's nanny does to glibc's malloc: it starts its workers with
+    MALLOC_TRIM_THRESHOLD_=65536, and any such setting also turns glibc's adaptive mmap threshold
+    off, so every numpy temporary over 128 KiB is mapped afresh and its pages faulted in: the engine
+    then takes 1.4 times the CPU on a tile (measured). The thresholds are set where glibc's own rule
+    would take them, once per process; elsewhere than glibc, nothing is done."""
+    global _malloc_set
+    if _malloc_set or not any(name in os.environ for name in (
+            "MALLOC_TRIM_THRESHOLD_", "MALLOC_MMAP_THRESHOLD_", "MALLOC_TOP_PAD_", "MALLOC_MMAP_MAX_")):
+        return
+    _malloc_set = True
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD_MAX)
+        libc.mallopt(_M_TRIM_THRESHOLD, 2 * _MMAP_THRESHOLD_MAX)
+    except (OSError, AttributeError):  # not glibc
+        pass

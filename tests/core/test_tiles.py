@@ -345,3 +345,23 @@ def test_an_untiled_run_does_not_import_dask(tmp_path):
     done = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True,
                           stdin=subprocess.DEVNULL, env=dict(os.environ, GDAL_PAM_ENABLED="NO"))
     assert done.returncode == 0, done.stderr
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's malloc settings")
+def test_a_dask_worker_gets_back_glibcs_adaptive_malloc():
+    # Dask's nanny starts workers with MALLOC_TRIM_THRESHOLD_=65536: every 1 MiB temporary is then
+    # mapped afresh, its 256 pages faulted in each time, unless the worker undoes it.
+    code = ("import resource, sys, numpy as np\n"
+            "from core import workers\n"
+            "if sys.argv[1] == 'undone':\n"
+            "    workers._adaptive_malloc()\n"
+            "before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt\n"
+            "for _ in range(200):\n"
+            "    np.ones(1 << 17)\n"
+            "print(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)\n")
+    env = dict(os.environ, MALLOC_TRIM_THRESHOLD_="65536")
+    faults = {how: int(subprocess.run([sys.executable, "-c", code, how], cwd=REPO, env=env, capture_output=True,
+                                      text=True, check=True).stdout)
+              for how in ("as set", "undone")}
+    assert faults["as set"] > 200 * 200, faults
+    assert faults["undone"] < faults["as set"] / 10, faults

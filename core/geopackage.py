@@ -412,7 +412,7 @@ class _Writer:
 
 
 # Parts a tiled run's workers may bind ahead of the copy, per worker: on the Borneo strip's writer,
-# 2 left them waiting 12 s for this process (41 s instead of 46 s with 16); the parts wait on disk.
+# with 2 this process waited 12 s for them, and the writer took 52.6 s, 46.1 s with 16. The parts wait on disk.
 _TILED_AHEAD = 16
 _PART_ROWS = 2 * CHUNK  # rows of an untiled level per worker's part: small parts share the work out evenly
 _INDEX_SHARE = 0.25  # building an R*tree in bulk costs about a quarter of inserting its rows (measured)

@@ -52,22 +52,28 @@ def _descendants(root):
     """root and every process below it, from /proc: each thread's children file where the kernel
     has them (a few reads, where listing all of /proc 20 times a second took 4 % of a core while the
     run needs both), else every process's parent."""
-    if not os.path.exists(f"/proc/{root}/task/{root}/children"):
-        return _descendants_by_parent(root)
+    children = _children if os.path.exists(f"/proc/{root}/task/{root}/children") else _children_by_parent()
     found, todo = [], [root]
     while todo:
         pid = todo.pop()
         found.append(pid)
-        try:
-            for task in os.listdir(f"/proc/{pid}/task"):
-                with open(f"/proc/{pid}/task/{task}/children") as f:
-                    todo.extend(int(child) for child in f.read().split())
-        except OSError:  # it has just ended
-            pass
+        todo.extend(children(pid))
     return found
 
 
-def _descendants_by_parent(root):
+def _children(pid):
+    found = []
+    try:
+        for task in os.listdir(f"/proc/{pid}/task"):
+            with open(f"/proc/{pid}/task/{task}/children") as f:
+                found.extend(int(child) for child in f.read().split())
+    except OSError:  # it has just ended
+        pass
+    return found
+
+
+def _children_by_parent():
+    """pid -> its children, from one look at every process's parent."""
     children = {}
     for name in os.listdir("/proc"):
         if name.isdigit():
@@ -77,12 +83,7 @@ def _descendants_by_parent(root):
                 children.setdefault(parent, []).append(int(name))
             except (OSError, ValueError, IndexError):
                 pass
-    found, todo = [], [root]
-    while todo:
-        pid = todo.pop()
-        found.append(pid)
-        todo.extend(children.get(pid, ()))
-    return found
+    return lambda pid: children.get(pid, ())
 
 
 def median_of(runs):

@@ -59,10 +59,14 @@ def choose_cell(rows, cols, dx, dy, tolerance, read):
         sr, sc = (max(1, int(round(cell * max(dx, dy) / s))) for s in (dy, dx))
         if sr >= rows - 1 and sc >= cols - 1:
             break
-        ni = (rows - 1) // sr
+        ni, nj = (rows - 1) // sr, (cols - 1) // sc
         per_strip = max(1, _STRIP_POSTS // (sr * cols))  # cell rows read at a time
         flat = usable = 0
         for i in range(0, ni, per_strip):
+            # Too many flat cells already, whatever the cells still unread: the answer is known (on
+            # a strip of tiles, the small cells are ruled out within a strip or two of a whole read).
+            if flat > FLAT_SHARE * (usable + (ni - i) * nj):
+                break
             n = min(per_strip, ni - i)
             f, u = _flat_counts(*read(i * sr, n * sr + 1), sr, sc, tolerance)
             flat, usable = flat + f, usable + u

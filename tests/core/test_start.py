@@ -9,7 +9,8 @@ from hypothesis import given, strategies as st
 from core import build_hierarchy, read_dem
 from core.hierarchy import INITIAL
 from core.raster_stats import Grid
-from core.start import automatic_cell, grid_start
+from core import start
+from core.start import LADDER, FLAT_SHARE, automatic_cell, choose_cell, grid_start
 
 import data
 
@@ -86,3 +87,36 @@ def test_a_given_cell_is_used_and_recorded():
     assert h.options["cell"] == 50
     h = build_hierarchy(z, None, (66.3, 92.6), (40,), start="rectangle", cell=50)
     assert h.options["cell"] == 0 and h.options["start"] == "rectangle"
+
+
+def _reference_cell(d, tolerance):
+    """automatic_cell's rule spelt out: each cell of the ladder counted over the whole DEM at once."""
+    rows, cols = d.z.shape
+    dx, dy = d.spacing
+    for cell in LADDER:
+        sr, sc = (max(1, int(round(cell * max(dx, dy) / s))) for s in (dy, dx))
+        if sr >= rows - 1 and sc >= cols - 1:
+            break
+        flat, usable = start._flat_counts(d.z, d.valid, sr, sc, tolerance)
+        if usable and flat / usable <= FLAT_SHARE:
+            return cell
+    return 0
+
+
+@pytest.mark.parametrize("name, tolerance", [("N44W072.hgt", 80.0), ("N44W072.hgt", 5.0), ("N45E006.hgt", 80.0),
+                                             ("SainteHelens.dem", 20.0), ("pysheds_dem.tif", 80.0)])
+def test_the_cell_chosen_from_strips_is_the_one_counted_over_the_whole_dem(name, tolerance, monkeypatch):
+    d = dem(name)
+    rows, cols = d.z.shape
+    monkeypatch.setattr(start, "_STRIP_POSTS", 20 * cols)  # strips of a few dozen rows, as on a long strip of tiles
+    read = []
+
+    def strip(row, n):
+        read.append(n * cols)
+        return d.z[row:row + n], d.valid[row:row + n]
+
+    cell = choose_cell(rows, cols, *d.spacing, tolerance, strip)
+    assert cell == _reference_cell(d, tolerance)
+    tried = LADDER.index(cell) + 1 if cell else len(LADDER)
+    if cell != LADDER[0]:  # the cells ruled out are ruled out before the whole DEM is read for each
+        assert sum(read) < 0.9 * tried * rows * cols, (sum(read), tried)

@@ -1,8 +1,8 @@
 # SPDX-License-Identifier: GPL-2.0-or-later
 """The tiles' hierarchies joined into one, without holding all of it at once.
 
-A first scan reads each tile's result once and keeps only what is small: its points,
-its triangle counts and its border edges. Points shared by two tiles (their seams) are
+A first scan (TileScan) takes each tile's result once, as the tile ends, and keeps only
+what is small: its points, its triangle counts and its border edges. Points shared by two tiles (their seams) are
 one point, at the first level either tile uses it; points are ordered by level over
 the whole DEM. Triangles are numbered tile after tile within each level, and border
 edges with the same two ends in two tiles are linked as neighbours. The writer then
@@ -145,46 +145,89 @@ def merge_tiles(load, n_tiles, shape, spacing, tolerances, method, options, tile
     """One MergedHierarchy from the results of tiles 0..n_tiles-1; load(i) returns tile i's arrays
     (tiles.TileResult.arrays), and is called again for each level the writer takes."""
     check = is_cancelled or (lambda: False)
-    rows, cols = shape
-    n_levels = len(tolerances)
-    tiles = _Tiles(load, n_tiles, n_levels)
-    posts, levels, zs, filled = [], [], [], []
-    border = [[] for _ in range(n_levels)]  # per level: (tile, triangle, edge, key)
-    sums = {name: np.zeros(n_levels) for name in ("sse", "cnt", "sliver", "created")}
-    error, met, passes = np.zeros(n_levels), np.ones(n_levels, bool), np.zeros(n_levels, np.int64)
+    scan = TileScan(n_tiles, shape, len(tolerances))
     for i in range(n_tiles):
         if check():
             raise Cancelled()
-        a = load(i)
+        scan.add(i, load(i))
+    return scan.merge(load, spacing, tolerances, method, options, tile_size, check)
+
+
+class TileScan:
+    """The merge's first scan, one tile at a time in any order (a tiled run adds each as it ends):
+    of each tile, only what is small is kept; merge() then joins them in tile order."""
+
+    def __init__(self, n_tiles, shape, n_levels):
+        self.n_tiles, self.shape, self.n_levels = n_tiles, tuple(shape), n_levels
+        self.counts = np.zeros((n_levels, n_tiles), np.int64)
+        self.points = {}   # tile -> (post, level, z, filled) of its points
+        self.border = {}   # tile -> per level: (triangle, edge, key of its two ends) of edges without a neighbour
+        self.figures = {}  # tile -> its levels' figures, summed in tile order by merge(): the same floats every run
+
+    def add(self, i, a):
+        """Tile i's result arrays (tiles.TileResult.arrays)."""
+        rows, cols = self.shape
         post = a["point_row"].astype(np.int64) * cols + a["point_col"]
-        posts.append(post)
-        levels.append(a["point_level"])
-        zs.append(a["point_z"])
-        filled.append(a["point_filled"])
-        tiles.counts[:, i] = a["n_triangles"]
-        error = np.maximum(error, a["error"])
-        met &= a["met"]
-        passes = np.maximum(passes, a["passes"])
-        for name in ("sse", "cnt", "created"):
-            sums[name] += a[name]
-        for k in range(1, n_levels + 1):
-            sums["sliver"][k - 1] += float(a[f"sliver_{k}"].sum())
+        self.points[i] = (post, a["point_level"], a["point_z"], a["point_filled"])
+        self.counts[:, i] = a["n_triangles"]
+        figures = {name: np.array(a[name]) for name in ("error", "met", "passes", "sse", "cnt", "created")}
+        figures["sliver"] = np.array([float(a[f"sliver_{k}"].sum()) for k in range(1, self.n_levels + 1)])
+        self.figures[i] = figures
+        border = []
+        for k in range(1, self.n_levels + 1):
             t, e = np.nonzero(a[f"neighbours_{k}"] < 0)
             tri = a[f"triangles_{k}"]
             u, v = post[tri[t, e]], post[tri[t, (e + 1) % 3]]
-            border[k - 1].append((np.full(len(t), i), t, e, np.minimum(u, v) * (rows * cols) + np.maximum(u, v)))
+            border.append((t, e, np.minimum(u, v) * (rows * cols) + np.maximum(u, v)))
+        self.border[i] = border
+
+    def merge(self, load, spacing, tolerances, method, options, tile_size, is_cancelled=None):
+        """The MergedHierarchy of the tiles added, all of them; load(i): as merge_tiles's."""
+        check = is_cancelled or (lambda: False)
+        if len(self.points) != self.n_tiles:
+            raise ValueError(f"merge: expected the {self.n_tiles} tiles' results, got {len(self.points)}")
+        if check():
+            raise Cancelled()
+        return _merged(self, load, spacing, tolerances, method, options, tile_size)
+
+
+def _merged(scan, load, spacing, tolerances, method, options, tile_size):
+    shape, n_tiles, n_levels = scan.shape, scan.n_tiles, scan.n_levels
+    rows, cols = shape
+    tiles = _Tiles(load, n_tiles, n_levels)
+    tiles.counts = scan.counts
+    posts, levels, zs, filled = (list(x) for x in zip(*(scan.points[i] for i in range(n_tiles))))
+    figures = [scan.figures[i] for i in range(n_tiles)]
+    error = np.maximum.reduce([np.zeros(n_levels)] + [f["error"] for f in figures])
+    met = np.logical_and.reduce([np.ones(n_levels, bool)] + [f["met"] for f in figures])
+    passes = np.maximum.reduce([np.zeros(n_levels, np.int64)] + [f["passes"] for f in figures])
+    sums = {name: np.zeros(n_levels) for name in ("sse", "cnt", "sliver", "created")}
+    for f in figures:
+        for name in sums:
+            sums[name] += f[name]
+    border = [[(np.full(len(t), i), t, e, key) for i in range(n_tiles) for t, e, key in [scan.border[i][k]]]
+              for k in range(n_levels)]
 
     # Points: a seam's points are in both tiles; each is one point, at its first level.
     post, level = np.concatenate(posts), np.concatenate(levels)
     z, fill = np.concatenate(zs), np.concatenate(filled)
-    order = np.lexsort((level, post))
-    first = order[np.r_[True, post[order][1:] != post[order][:-1]]] if len(order) else order
-    unique_post = post[first]  # sorted
-    final = np.lexsort((unique_post, level[first]))  # by level, then post: the same for any tiling run
-    merged_id = np.empty(len(first), np.int64)
-    merged_id[final] = np.arange(len(first))
-    for i, p in enumerate(posts):
-        tiles.maps[i] = merged_id[np.searchsorted(unique_post, p)].astype(np.int32)
+    # By post, then level (one stable sort of one key): a point's first copy holds its first level.
+    low, span = (int(level.min()), int(level.max()) - int(level.min()) + 1) if len(level) else (0, 1)
+    order = np.argsort(post * span + (level - low), kind="stable")
+    sorted_post = post[order]
+    new = np.ones(len(order), bool)
+    np.not_equal(sorted_post[1:], sorted_post[:-1], out=new[1:])
+    first = order[new]
+    # By level, then post (the posts being sorted, a stable sort by level): the same for any tiling run.
+    final = np.argsort(level[first], kind="stable")
+    merged_id = np.empty(len(first), np.int32)
+    merged_id[final] = np.arange(len(first), dtype=np.int32)
+    ids = np.empty(len(order), np.int32)
+    ids[order] = merged_id[np.cumsum(new) - 1]  # each copy: its point's id
+    ends = np.cumsum([len(p) for p in posts])
+    for i, (a, b) in enumerate(zip(np.r_[0, ends[:-1]], ends)):
+        tiles.maps[i] = ids[a:b]
+    unique_post = sorted_post[new]
     take = first[final]
     point_level = level[take].astype(np.int16)
     point_filled = fill[take].astype(bool)

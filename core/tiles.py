@@ -18,7 +18,7 @@ import numpy as np
 from .dem import read_dem
 from .errors import Cancelled, InputError
 from .hierarchy import LEVEL_ARRAYS
-from .merge import merge_tiles
+from .merge import TileScan
 from .safe_output import check_output_path, part_name, remove_stale_parts
 from .workers import check_workers, run_tasks
 from .seams import TileSeams, refine_profile
@@ -254,8 +254,10 @@ def write_tiled(path, output, tolerances, tile_size, *, band=1, workers=1, sched
     remove_stale_parts(folder, log or (lambda message: None))
     prefix, _ = part_name(base)
     parts, warnings = {}, list(plan.dem.warnings)
+    scan = TileScan(len(plan.tasks), plan.dem.shape, len(plan.tolerances))
 
-    def keep(result):  # here, as each tile ends: its arrays wait on disk, not in memory
+    def keep(result):  # here, as each tile ends: the merge's scan of it, then its arrays wait on disk
+        scan.add(result.index, result.arrays)
         fd, name = tempfile.mkstemp(prefix=prefix, suffix=".part.npz", dir=folder)
         parts[result.index] = name
         with os.fdopen(fd, "wb") as f:
@@ -279,9 +281,8 @@ def write_tiled(path, output, tolerances, tile_size, *, band=1, workers=1, sched
         # Roughest first (by their seams' vertices): the last tiles to end are then small ones.
         order = sorted(plan.tasks, key=lambda task: -_roughness(task))
         run_tasks(run_tile, order, workers=workers, scheduler=scheduler, is_cancelled=alive, on_result=keep)
-        merged = merge_tiles(functools.partial(_load_part, parts), len(plan.tasks), plan.dem.shape,
-                             plan.dem.spacing, plan.tolerances, options.get("method", "adaptive"), plan.options,
-                             plan.size, alive)
+        merged = scan.merge(functools.partial(_load_part, parts), plan.dem.spacing, plan.tolerances,
+                            options.get("method", "adaptive"), plan.options, plan.size, alive)
         alive()
         # The rows are bound on this machine: with a scheduler, by one process per core here.
         write_geopackage(output, merged, plan.dem, progress=lambda f: progress(0.75 + 0.25 * f),

@@ -18,7 +18,7 @@ from osgeo import gdal
 import data
 import core.tiles
 from core import Cancelled, InputError, read_dem, read_geopackage, write_geopackage
-from core.merge import merge_tiles
+from core.merge import TileScan, merge_tiles
 from core.seams import refine_profile
 from core.tiles import bounds, plan_tiles, run_tile, write_tiled
 from core.triangulate import build_hierarchy
@@ -178,6 +178,35 @@ def content(path):
         return {t: con.execute(f'SELECT * FROM "{t}" ORDER BY fid').fetchall() for t in tables}
     finally:
         con.close()
+
+
+def test_the_merge_is_the_same_whatever_order_the_tiles_end_in(seam_voids):
+    plan = plan_tiles(seam_voids, 101, [40, 20, 10])
+    results = [run_tile(task) for task in plan.tasks]
+    args = (plan.dem.spacing, plan.tolerances, "adaptive", plan.options, 101)
+
+    def merge_in(order):
+        scan = TileScan(len(results), plan.dem.shape, len(plan.tolerances))
+        for i in order:
+            scan.add(i, results[i].arrays)
+        m = scan.merge(lambda i: results[i].arrays, *args)
+        h = m.to_hierarchy()
+        points = [h.point_row, h.point_col, h.point_z, h.point_level, h.point_filled]
+        levels = [(lv.n_triangles, lv.n_points, lv.error, lv.rmse, lv.met, lv.passes, lv.created,
+                   lv.triangles.tobytes(), lv.parent.tobytes(), lv.neighbours.tobytes()) for lv in h.levels]
+        return [p.tobytes() for p in points], levels, [lv.mean_sliver for lv in m.levels]
+
+    in_order = merge_in(range(len(results)))
+    assert merge_in(np.random.default_rng(7).permutation(len(results))) == in_order
+    assert merge_in(range(len(results) - 1, -1, -1)) == in_order
+    # Points are ordered by level, then by post, across the whole DEM.
+    h = merge_tiles(lambda i: results[i].arrays, len(results), plan.dem.shape, *args).to_hierarchy()
+    key = h.point_level.astype(np.int64) * (251 * 301) + h.point_row.astype(np.int64) * 301 + h.point_col
+    assert (np.diff(key) > 0).all()
+    scan = TileScan(len(results), plan.dem.shape, len(plan.tolerances))
+    scan.add(0, results[0].arrays)
+    with pytest.raises(ValueError, match=f"expected the {len(results)} tiles' results, got 1"):
+        scan.merge(lambda i: results[i].arrays, *args)
 
 
 def test_the_same_output_in_process_with_two_workers_and_on_a_local_cluster(seam_voids, tmp_path):

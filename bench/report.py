@@ -428,7 +428,8 @@ class Document:
         self.add("## Tiles: the Borneo strip", "",
                  "`bench/tiles.py`: the command line with `--tile-size`, `--workers 1` and `--workers 2`, and through "
                  "a 2-worker `LocalCluster`; memory is each process's peak (VmHWM), summed over the run's processes. "
-                 "One run each (the targets are those of issue 14).", "", "```", *lines, "```", "")
+                 f"1 and 2 workers {tiles_bench.PAIRS} times each, in turn, their median shown; the others one run "
+                 "each (the targets are those of issue 14).", "", "```", *lines, "```", "")
 
     def plots(self, out, z, valid, spacing, name):
         from . import plots

@@ -22,6 +22,7 @@ BORNEO = os.path.join(REPO, "..", "shared", "dem", "borneo")
 TOLERANCES = (80, 40, 20, 10, 5)
 TILE_SIZE = 401
 TARGET_MB, TARGET_SPEEDUP, TARGET_TRIANGLES, TARGET_EXPONENT = 1500, 0.6, 0.03, 1.1
+PAIRS = 3  # runs with 1 and 2 workers, in turn
 
 
 def borneo_vrt(work, n_tiles=7):
@@ -105,6 +106,15 @@ def two_at_once(dem, T, repeats=3):
             statistics.median(run(2) for _ in range(repeats)))
 
 
+def _median_run(runs):
+    """The run (seconds, MB, processes) of median time."""
+    return sorted(runs)[len(runs) // 2]
+
+
+def _count(n, word, plural):
+    return f"{n} {word if n == 1 else plural}"
+
+
 def fit_exponent(sizes, values):
     lx = [math.log(s) for s in sizes]
     ly = [math.log(v) for v in values]
@@ -137,21 +147,31 @@ def measure(T=TILE_SIZE, quick=False):
         untiled = os.path.join(work, "untiled.gpkg")
         s0, m0, _ = run_cli(dem, untiled)
         say(f"untiled:               {s0:7.1f} s  {m0:7.0f} MB")
-        one = os.path.join(work, "one.gpkg")
-        s1, m1, p1 = run_cli(dem, one, ["--tile-size", str(T), "--workers", "1"])
-        say(f"tiled, 1 worker:       {s1:7.1f} s  {m1:7.0f} MB  ({p1} processes)")
-        two = os.path.join(work, "two.gpkg")
-        s2, m2, p2 = run_cli(dem, two, ["--tile-size", str(T), "--workers", "2"])
-        say(f"tiled, 2 workers:      {s2:7.1f} s  {m2:7.0f} MB  ({p2} processes)")
+        # 1 and 2 workers in turn, PAIRS times: on this machine one run's time moves by 5-10 %, so
+        # a single pair's ratio says little; each pair's ratio is printed and their median judged.
+        one, two = os.path.join(work, "one.gpkg"), os.path.join(work, "two.gpkg")
+        pairs = []
+        n_pairs = 1 if quick else PAIRS
+        for _ in range(n_pairs):
+            pairs.append((run_cli(dem, one, ["--tile-size", str(T), "--workers", "1"]),
+                          run_cli(dem, two, ["--tile-size", str(T), "--workers", "2"])))
+        (s1, m1, p1), (s2, m2, p2) = (_median_run([pair[i] for pair in pairs]) for i in (0, 1))
+        median = f"median of {_count(n_pairs, 'run', 'runs')}"
+        say(f"tiled, 1 worker:       {s1:7.1f} s  {m1:7.0f} MB  ({_count(p1, 'process', 'processes')}; {median})")
+        say(f"tiled, 2 workers:      {s2:7.1f} s  {m2:7.0f} MB  ({_count(p2, 'process', 'processes')}; {median})")
         cluster = os.path.join(work, "cluster.gpkg")
         s3, m3, p3 = on_cluster(dem, cluster, T)
-        say(f"tiled, 2-worker LocalCluster: {s3:7.1f} s  {m3:7.0f} MB  ({p3} processes, the scheduler's included)")
+        say(f"tiled, 2-worker LocalCluster: {s3:7.1f} s  {m3:7.0f} MB  "
+            f"({_count(p3, 'process', 'processes')}, the scheduler's included)")
         say()
-        worst_mb = max(m1, m2)
+        worst_mb = max(m for pair in pairs for _, m, _ in pair)
         say(f"peak memory, summed over processes: {worst_mb:.0f} MB (target <= {TARGET_MB}): "
             f"{'met' if worst_mb <= TARGET_MB else 'NOT met'}")
-        say(f"2 workers / 1 worker: {s2 / s1:.2f} (target <= {TARGET_SPEEDUP}): "
-            f"{'met' if s2 / s1 <= TARGET_SPEEDUP else 'NOT met'}")
+        ratios = [b[0] / a[0] for a, b in pairs]
+        ratio = statistics.median(ratios)
+        say(f"2 workers / 1 worker: {ratio:.2f}, the median of {_count(n_pairs, 'pair', 'pairs')} run in turn ("
+            + ", ".join(f"{a[0]:.1f} / {b[0]:.1f} s = {r:.2f}" for (a, b), r in zip(pairs, ratios))
+            + f"; target <= {TARGET_SPEEDUP}): {'met' if ratio <= TARGET_SPEEDUP else 'NOT met'}")
         alone, pair = two_at_once(dem, T)
         say(f"  this machine: one tile's engine work {alone:.1f} s alone, {pair:.1f} s for two copies at once: two "
             f"processes do {2 * alone / pair:.2f}x the work of one, so even a run that is all parallel work "

@@ -2,9 +2,9 @@
 """The tiles' hierarchies joined into one, without holding all of it at once.
 
 A first scan (TileScan) takes each tile's result once, as the tile ends, and keeps only
-what is small: its points, its triangle counts and its border edges. Points shared by two tiles (their seams) are
-one point, at the first level either tile uses it; points are ordered by level over
-the whole DEM. Triangles are numbered tile after tile within each level, and border
+what is small: its points, its triangle counts and its border edges. Points shared by two
+tiles (their seams) are one point, at the first level either tile uses it; points are
+ordered by level over the whole DEM. Triangles are numbered tile after tile within each level, and border
 edges with the same two ends in two tiles are linked as neighbours. The writer then
 takes each level tile by tile (MergedLevel.pieces), so that one tile's level is in memory
 at a time; or its workers do, each loading its own tile (MergedLevel.sources).
@@ -205,8 +205,8 @@ def _merged(scan, load, spacing, tolerances, method, options, tile_size):
     for f in figures:
         for name in sums:
             sums[name] += f[name]
-    border = [[(np.full(len(t), i), t, e, key) for i in range(n_tiles) for t, e, key in [scan.border[i][k]]]
-              for k in range(n_levels)]
+    border = [[(np.full(len(scan.border[i][k][0]), i), *scan.border[i][k]) for i in range(n_tiles)]
+              for k in range(n_levels)]  # per level: (tile, triangle, edge, key) of each tile
 
     # Points: a seam's points are in both tiles; each is one point, at its first level.
     post, level = np.concatenate(posts), np.concatenate(levels)

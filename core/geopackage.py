@@ -26,8 +26,9 @@ from osgeo import gdal, ogr, osr
 
 from .errors import Cancelled, InputError
 from .gpkg_rows import (CHUNK, GEOMETRY_COLUMN, Bound, Copied, Loaded, PartJob, create_part, level_rows,
-                        point_rows, split_records, write_part)
+                        point_rows, triangle_boxes, write_part)
 from .hierarchy import LEVEL_ARRAYS, SPLIT_NAMES, Hierarchy, Level
+from .rtree import PackJob, PointBoxes, TileBoxes, bulk_rtree, fill, node_size, packed, rtree_box, write_packed
 from .safe_output import check_output_path, part_sibling, written_atomically
 from .workers import ordered_results
 from .styles import level_style
@@ -204,8 +205,9 @@ class _Writer:
             with self._chunks(con, tables, columns, srs_id) as chunks:
                 for k, table in enumerate(tables):
                     level = k < len(self.layers)
-                    self._insert(con, table, columns[k], chunks[k], int(self.offsets[k]) + 1 if level else 1,
-                                 self.h.levels[k].n_triangles if level else self.h.n_points)
+                    rows, tree = chunks[k]
+                    self._insert(con, table, columns[k], rows, int(self.offsets[k]) + 1 if level else 1,
+                                 self.h.levels[k].n_triangles if level else self.h.n_points, tree)
                     if level:
                         # "The children of triangle t" is then an indexed query (the paper keeps child pointers).
                         con.execute(f'CREATE INDEX "{table}_parent_id" ON "{table}" (parent_id)')
@@ -214,29 +216,39 @@ class _Writer:
 
     @contextlib.contextmanager
     def _chunks(self, con, tables, columns, srs_id):
-        """Per table, its rows' chunks (gpkg_rows.Bound or Copied) in order."""
+        """Per table: its rows' chunks (gpkg_rows.Bound or Copied) in order, and None or the file its
+        R*tree is packed into by a worker (rtree.write_packed), there once the chunks are drawn."""
         if self.workers == 1:
             chunks = [(Bound(rows, box) for rows, box in self._level_rows(k, level, srs_id[k]))
                       for k, level in enumerate(self.h.levels)]
-            yield chunks + [(Bound(rows, box) for rows, box in
-                             point_rows(self._points(0, self.h.n_points), self.x, self.y, 0, srs_id[-1]))]
+            chunks.append(Bound(rows, box) for rows, box in
+                          point_rows(self._points(0, self.h.n_points), self.x, self.y, 0, srs_id[-1]))
+            yield [(rows, None) for rows in chunks]
             return
         # Workers bind the rows into part files, copied here in order: a part is being bound while
         # the one before it is copied.
         parts = self._parts()
         paths = [[part_sibling(self.tmp, f"{table}-{j}", ".sqlite") for j in range(len(p))]
                  for table, p in zip(tables, parts)]
+        trees = [part_sibling(self.tmp, f"{table}-rtree", ".pickle") for table in tables]
         creates = [create_part(con, table) for table in tables]
+        node_bytes = [node_size(con, f"rtree_{table}_{GEOMETRY_COLUMN}") for table in tables]
+        jobs = self._part_jobs(parts, columns, creates, srs_id, paths, node_bytes, trees)
         # A tiled run's parts are small jobs (a tile's piece, its rows loaded by the worker): the workers
-        # may then bind far ahead, through the R*trees and indexes this process builds meanwhile. An
+        # may then bind far ahead, through the R*trees and indexes this process fills meanwhile. An
         # untiled level's jobs carry their rows, held here until sent: a few at a time.
-        done = ordered_results(write_part, self._part_jobs(parts, columns, creates, srs_id, paths), self.workers,
-                               self.is_cancelled, ahead=_TILED_AHEAD if self.tile_size else 2)
+        done = ordered_results(_run_job, jobs, self.workers, self.is_cancelled,
+                               ahead=_TILED_AHEAD if self.tile_size else 2)
+
+        def table_rows(names):
+            next(done)  # the table's R*tree, its first job: ready (or nearly) when its rows are copied
+            for _ in names:
+                yield Copied(next(done))
         try:
-            yield [(Copied(next(done)) for _ in names) for names in paths]
+            yield list(zip(map(table_rows, paths), trees))
         finally:
             done.close()  # stops the workers; then what they left is removed
-            for path in itertools.chain.from_iterable(paths):
+            for path in itertools.chain(trees, *paths):
                 try:
                     os.remove(path)
                 except OSError:
@@ -249,10 +261,14 @@ class _Writer:
                  else range(0, level.n_triangles, _PART_ROWS) for level in self.h.levels]
         return parts + [range(0, self.h.n_points, _PART_ROWS)]
 
-    def _part_jobs(self, parts, columns, creates, srs_id, paths):
-        """The workers' PartJobs, table after table, made as they are drawn."""
+    def _part_jobs(self, parts, columns, creates, srs_id, paths, node_bytes, trees):
+        """The workers' jobs, table after table, made as they are drawn: the table's R*tree (rtree.PackJob)
+        first, then its PartJobs."""
         for k, level in enumerate(self.h.levels):
             offset, above = int(self.offsets[k]), int(self.offsets[k - 1]) if k else None
+            boxes = (TileBoxes(tuple(parts[k]), level.n_triangles) if hasattr(level, "sources")
+                     else Loaded(self._level_boxes(level)))
+            yield PackJob(boxes, node_bytes[k], offset + 1, trees[k])
             for part, path in zip(parts[k], paths[k]):
                 if hasattr(level, "sources"):  # a merged level: each tile's piece is loaded by its worker
                     yield PartJob(level_rows, part, (offset, part.start, above, srs_id[k], bool(self.tile_size)),
@@ -265,10 +281,19 @@ class _Writer:
                 data = (piece, self.x[corners].ravel(), self.y[corners].ravel(), self.z[corners].ravel())
                 yield PartJob(level_rows, Loaded(data), (offset, part, above, srs_id[k], False), columns[k],
                               creates[k], path)
+        h = self.h
+        yield PackJob(PointBoxes(h.point_row, h.point_col, self.dem.geotransform), node_bytes[-1], 1, trees[-1])
         for a, path in zip(parts[-1], paths[-1]):
             b = min(a + _PART_ROWS, self.h.n_points)
             yield PartJob(point_rows, Loaded((self._points(a, b), self.x[a:b], self.y[a:b])), (a, srs_id[-1]),
                           columns[-1], creates[-1], path)
+
+    def _level_boxes(self, level):
+        """An untiled level's triangles' boxes as its R*tree holds them."""
+        boxes = np.empty((level.n_triangles, 4), np.float32)
+        for a in range(0, level.n_triangles, _PART_ROWS):
+            boxes[a:a + _PART_ROWS] = rtree_box(triangle_boxes(self.x, self.y, level.triangles[a:a + _PART_ROWS]))
+        return boxes
 
     def _points(self, a, b):
         h = self.h
@@ -312,7 +337,7 @@ class _Writer:
                           options + ["DESCRIPTION=points of the triangulation; level L uses pt_id 1..n_points"])
         _add_fields(layer, _POINT_FIELDS)
         # GDAL makes each spatial index (R*tree, triggers, extension row) while the
-        # table is empty, which is instant; _bulk_rtree() fills it after the inserts.
+        # table is empty, which is instant; rtree.py fills it after the inserts.
         for name in self.layers + ["points"]:
             _ogr_sql(ds, f"SELECT CreateSpatialIndex('{name}', '{GEOMETRY_COLUMN}')")
 
@@ -372,12 +397,15 @@ class _Writer:
 
     # -- sqlite3: the bulk rows and their R*tree -----------------------------------------
 
-    def _insert(self, con, table, columns, chunks, first_id, n):
+    def _insert(self, con, table, columns, chunks, first_id, n, tree=None):
+        """Insert the table's rows from their chunks, and fill its R*tree: from tree, the file a worker
+        packed it into, or else packed here from the chunks' boxes."""
         # GDAL's triggers would run once per row (feature count) or call SQL functions
         # plain sqlite3 lacks (R*tree): drop them, do their work in bulk, put them back.
         triggers = con.execute("SELECT name, sql FROM sqlite_master WHERE type = 'trigger' AND tbl_name = ?",
                                (table,)).fetchall()
-        boxes = np.empty((n, 4), np.float32)  # as the R*tree stores them: half the memory of doubles
+        # As the R*tree stores them: half the memory of doubles.
+        boxes = np.empty((n, 4), np.float32) if tree is None else None
         extent = [np.inf, -np.inf, np.inf, -np.inf]
         con.execute("BEGIN")
         for name, _ in triggers:
@@ -385,13 +413,19 @@ class _Writer:
         done = 0
         for chunk in chunks:
             box = chunk.insert(con, table, columns)
-            boxes[done:done + len(box)] = _rtree_box(box)
+            if boxes is not None:
+                boxes[done:done + len(box)] = rtree_box(box)
             if len(box):
                 extent = [min(extent[0], box[:, 0].min()), max(extent[1], box[:, 1].max()),
                           min(extent[2], box[:, 2].min()), max(extent[3], box[:, 3].max())]
             done += len(box)
             self._tick(len(box))
-        _bulk_rtree(con, f"rtree_{table}_{GEOMETRY_COLUMN}", first_id, boxes)
+        rtree = f"rtree_{table}_{GEOMETRY_COLUMN}"
+        if tree is None:
+            bulk_rtree(con, rtree, first_id, boxes)
+        else:
+            fill(con, rtree, packed(tree))
+            os.remove(tree)
         self._tick(n * _INDEX_SHARE)
         for _, trigger in triggers:
             con.execute(trigger)
@@ -411,6 +445,11 @@ class _Writer:
             start += len(piece["triangles"])
 
 
+def _run_job(job, is_cancelled):
+    """In a worker: a table's part (gpkg_rows.write_part) or R*tree (rtree.write_packed)."""
+    return (write_packed if isinstance(job, PackJob) else write_part)(job, is_cancelled)
+
+
 # Parts a tiled run's workers may bind ahead of the copy, per worker: on the Borneo strip's writer,
 # with 2 this process waited 12 s for them, and the writer took 52.6 s, 46.1 s with 16. The parts wait on disk.
 _TILED_AHEAD = 16
@@ -424,109 +463,6 @@ def _pieces(level):
         yield from level.pieces()
     else:
         yield {name: getattr(level, name) for name in LEVEL_ARRAYS}
-
-
-_JSON_PAIRS = 1 << 20
-_NODES_PER_STATEMENT = 1 << 14
-
-
-def _bulk_rtree(con, rtree, first_id, boxes):
-    """Fill the empty SQLite R*tree `rtree` with the entries first_id, first_id + 1, ... and their
-    boxes (minx, maxx, miny, maxy, float32 as _rtree_box rounds them).
-
-    SQLite inserts into an R*tree one entry at a time (~10 us each, most of the
-    write); this packs the tree bottom-up instead (Sort-Tile-Recursive) and
-    writes its three shadow tables directly, in SQLite's own format: node blobs
-    of big-endian [depth (root only), cell count, cells of (i64 id, f32 box)],
-    nodeno 1 the root; %_rowid maps an entry to its leaf, %_parent a node to its
-    parent.
-    """
-    n = len(boxes)
-    if n == 0:
-        return
-    node_size = con.execute(f'SELECT length(data) FROM "{rtree}_node" WHERE nodeno = 1').fetchone()[0]
-    per_node = (node_size - 4) // 24
-    cell = np.dtype([("id", ">i8"), ("box", ">f4", 4)])
-    node = np.dtype({"names": ["depth", "count", "cells"], "formats": [">u2", ">u2", (cell, per_node)],
-                     "offsets": [0, 2, 4], "itemsize": node_size})
-
-    # Bottom-up: group each tier's entries into nodes, which are the entries of the tier above. The
-    # leaves' boxes are gathered in node order a part at a time, never all at once (the largest array).
-    tiers = []  # leaves first: (entries as 0-based numbers within their tier, in node order; their boxes; nodes)
-    box = boxes
-    while True:
-        entries = _str_order((box[:, 0] + box[:, 1]) / 2, (box[:, 2] + box[:, 3]) / 2, per_node)
-        nodes = -(-len(entries) // per_node)
-        tiers.append((entries, box, nodes))
-        if nodes == 1:
-            break
-        above = np.empty((nodes, 4), np.float32)
-        for lo, hi, a, b in _parts(nodes, per_node, len(entries)):
-            part, starts = box[entries[a:b]], np.arange(hi - lo) * per_node
-            for j, reduce in enumerate((np.minimum, np.maximum, np.minimum, np.maximum)):
-                above[lo:hi, j] = reduce.reduceat(part[:, j], starts)
-        box = above
-
-    # Number the nodes from the root (1) down, tier by tier.
-    first, number = [0] * len(tiers), 1
-    for t in range(len(tiers) - 1, -1, -1):
-        first[t], number = number, number + tiers[t][2]
-    for table in ("node", "rowid", "parent"):
-        con.execute(f'DELETE FROM "{rtree}_{table}"')
-    for t, (entries, box, nodes) in enumerate(tiers):
-        base = first_id if t == 0 else first[t - 1]  # what the entries' numbers are relative to
-        owner = np.empty(len(entries), np.int64)
-        for lo, hi, a, b in _parts(nodes, per_node, len(entries)):
-            slot = np.arange(b - a)
-            record = np.zeros(hi - lo, node)
-            record["count"] = np.bincount(slot // per_node, minlength=hi - lo)
-            record["cells"]["id"][slot // per_node, slot % per_node] = entries[a:b] + base
-            record["cells"]["box"][slot // per_node, slot % per_node] = box[entries[a:b]]
-            if t == len(tiers) - 1:
-                record["depth"][0] = len(tiers) - 1
-            con.executemany(f'INSERT INTO "{rtree}_node" (nodeno, data) VALUES (?, ?)',
-                            zip(range(first[t] + lo, first[t] + hi), split_records(record)))
-            owner[entries[a:b]] = slot // per_node + lo + first[t]
-        # Few statements for all the pairs: json_each() is ~4x faster than executemany(); in parts of
-        # a million, so that the list and its text stay small.
-        for lo in range(0, len(owner), _JSON_PAIRS):
-            part = json.dumps(owner[lo:lo + _JSON_PAIRS].tolist())
-            con.execute(f'INSERT INTO "{rtree}_{"rowid" if t == 0 else "parent"}" '
-                        f'SELECT key + ?, value FROM json_each(?)', (base + lo, part))
-
-
-def _parts(nodes, per_node, n):
-    """(first node, end node, first entry, end entry) of the parts of a tier that are built at a time."""
-    for lo in range(0, nodes, _NODES_PER_STATEMENT):
-        hi = min(lo + _NODES_PER_STATEMENT, nodes)
-        yield lo, hi, lo * per_node, min(hi * per_node, n)
-
-
-def _rtree_box(boxes):
-    """(n, 4) float64 boxes rounded outwards to float32 as SQLite's rtreeValueDown / rtreeValueUp do,
-    bit for bit: where float32 rounding moved a bound inwards, the double is scaled outwards by one
-    float32 epsilon and rounded again."""
-    towards, away = 1.0 - 2.0 ** -23, 1.0 + 2.0 ** -23
-    box = np.empty((len(boxes), 4), np.float32)
-    for j, down in enumerate((True, False, True, False)):
-        d = boxes[:, j]
-        f = d.astype(np.float32)
-        inwards = f > d if down else f < d
-        factor = np.where(d < 0, away, towards) if down else np.where(d < 0, towards, away)
-        box[:, j] = np.where(inwards, (d * factor).astype(np.float32), f)
-    return box
-
-
-def _str_order(cx, cy, per_node):
-    """Sort-Tile-Recursive order: vertical slabs by x holding whole nodes, each sorted by y."""
-    n = len(cx)
-    nodes = -(-n // per_node)
-    slab = -(-nodes // max(1, int(np.ceil(np.sqrt(nodes))))) * per_node  # entries per slab
-    order = np.argsort(cx, kind="stable")
-    for lo in range(0, n, slab):  # slab by slab, not one lexsort of all: a fraction of the memory
-        members = np.sort(order[lo:lo + slab])  # by y, equal ones by their number, as a stable sort
-        order[lo:lo + slab] = members[np.argsort(cy[members], kind="stable")]
-    return order
 
 
 def _default_styles():

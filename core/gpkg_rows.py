@@ -50,9 +50,8 @@ def level_rows(piece, x, y, z, level_offset, start, above, srs_id, tiled, chunk=
     for a in range(0, n, chunk):
         b = min(a + chunk, n)
         c = np.asarray(corners[a:b], np.int64)
-        cx, cy = x[c], y[c]
-        box = np.stack([cx.min(1), cx.max(1), cy.min(1), cy.max(1)], axis=1)
-        blobs = _triangle_blobs(cx, cy, z[c], srs_id)
+        box = triangle_boxes(x, y, c)
+        blobs = _triangle_blobs(x[c], y[c], z[c], srs_id)
         ids = np.arange(level_offset + start + a + 1, level_offset + start + b + 1).tolist()
         parent = [None] * (b - a) if above is None else _ids(piece["parent"][a:b], above)
         nbr = np.asarray(piece["neighbours"][a:b])
@@ -65,6 +64,13 @@ def level_rows(piece, x, y, z, level_offset, start, above, srs_id, tiled, chunk=
         if tiled:
             columns.append(piece["tile"][a:b].tolist())
         yield zip(*columns), box
+
+
+def triangle_boxes(x, y, corners):
+    """(n, 4) boxes minx, maxx, miny, maxy of the triangles whose (n, 3) corners index x and y."""
+    c = np.asarray(corners, np.int64)
+    cx, cy = x[c], y[c]
+    return np.stack([cx.min(1), cx.max(1), cy.min(1), cy.max(1)], axis=1)
 
 
 def point_rows(points, x, y, start, srs_id, chunk=CHUNK):

@@ -132,6 +132,13 @@ class TilePiece:
                 "neighbours": nb, "max_error": a[f"max_error_{k}"], "split": a[f"split_{k}"],
                 "sliver": a[f"sliver_{k}"], "tile": np.full(len(parent), self.tile, np.int32)}
 
+    def corner_xy(self):
+        """(corners, x, y): the triangles as indices of the tile's own points, and those points'
+        coordinates; all that their boxes need (rtree.TileBoxes), loaded alone."""
+        a = self.load(self.tile)
+        x, y = post_xy(self.geotransform, a["point_row"], a["point_col"])
+        return a[f"triangles_{self.k}"], x, y
+
     def __call__(self):
         """(arrays, x, y, z) for gpkg_rows.level_rows, the corners indexing the tile's own points."""
         a = self.load(self.tile)

@@ -423,7 +423,7 @@ def test_failure_mid_write_leaves_the_old_file_and_no_temporary(make, tmp_path, 
 
     def fail(*args):
         raise OSError("disk full (injected)")
-    monkeypatch.setattr(gp, "_bulk_rtree", fail)
+    monkeypatch.setattr(gp, "bulk_rtree", fail)
     with pytest.raises(OSError, match="injected"):
         write_geopackage(target, make.grid(), make.dem(np.zeros((9, 9))))
     assert target.read_bytes() == before
@@ -570,30 +570,6 @@ def test_cli_ctrl_c_leaves_no_file(tmp_path):
     assert process.returncode == 130, err
     assert "Traceback" not in err and "nothing was written" in err
     assert os.listdir(tmp_path) == []
-
-
-@pytest.mark.parametrize("n", [1, 51, 52, 2602, 20000])
-def test_bulk_rtree_answers_like_sqlite(n, monkeypatch):
-    """Packed in bulk, the R*tree holds what SQLite's own inserts would, at any depth."""
-    rng = np.random.default_rng(n)
-    lo = rng.uniform(-72.0, -71.0, (n, 2))
-    boxes = np.stack([lo[:, 0], lo[:, 0] + rng.uniform(0, 0.01, n), lo[:, 1], lo[:, 1] + rng.uniform(0, 0.01, n)], 1)
-    con = sqlite3.connect(":memory:")
-    con.execute("CREATE VIRTUAL TABLE bulk USING rtree(id, minx, maxx, miny, maxy)")
-    con.execute("CREATE VIRTUAL TABLE slow USING rtree(id, minx, maxx, miny, maxy)")
-    monkeypatch.setattr(gp, "_JSON_PAIRS", 1000)  # the entry-to-node pairs go in several statements
-    monkeypatch.setattr(gp, "_NODES_PER_STATEMENT", 7)  # and so do the nodes
-    gp._bulk_rtree(con, "bulk", 100, gp._rtree_box(boxes))
-    con.executemany("INSERT INTO slow VALUES (?, ?, ?, ?, ?)", [(100 + i, *b) for i, b in enumerate(boxes.tolist())])
-    assert con.execute("SELECT rtreecheck('bulk')").fetchone() == ("ok",)
-    depth = int.from_bytes(con.execute("SELECT data FROM bulk_node WHERE nodeno = 1").fetchone()[0][:2], "big")
-    assert depth == {1: 0, 51: 0, 52: 1, 2602: 2, 20000: 2}[n]
-    rows = "SELECT * FROM {} ORDER BY id"
-    assert con.execute(rows.format("bulk")).fetchall() == con.execute(rows.format("slow")).fetchall()
-    for x, y in rng.uniform(-72.0, -71.0, (20, 2)):
-        query = "SELECT id FROM {} WHERE maxx >= ? AND minx <= ? AND maxy >= ? AND miny <= ? ORDER BY id"
-        args = (x, x + 0.05, y, y + 0.05)
-        assert con.execute(query.format("bulk"), args).fetchall() == con.execute(query.format("slow"), args).fetchall()
 
 
 def test_writes_the_same_when_the_host_turned_gdal_exceptions_on(make, tmp_path):

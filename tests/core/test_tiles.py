@@ -2,6 +2,7 @@
 """Tiled runs: seams that conform at every level, the same output every way it is run, and nothing
 left behind when a tile is cancelled or fails."""
 import functools
+import itertools
 import os
 import sqlite3
 import subprocess
@@ -175,7 +176,10 @@ def content(path):
     con = sqlite3.connect(path)
     try:
         tables = [f"level_{k}" for k in range(1, 4)] + ["points", "levels"]
-        return {t: con.execute(f'SELECT * FROM "{t}" ORDER BY fid').fetchall() for t in tables}
+        found = {t: con.execute(f'SELECT * FROM "{t}" ORDER BY fid').fetchall() for t in tables}
+        for t, shadow in itertools.product(tables[:-1], ("node", "rowid", "parent")):  # the R*trees too
+            found[t, shadow] = con.execute(f'SELECT * FROM "rtree_{t}_geom_{shadow}" ORDER BY 1').fetchall()
+        return found
     finally:
         con.close()
 

@@ -16,6 +16,7 @@ import configparser
 import contextlib
 import datetime
 import fnmatch
+import functools
 import itertools
 import json
 import os
@@ -25,7 +26,7 @@ import numpy as np
 from osgeo import gdal, ogr, osr
 
 from .errors import Cancelled, InputError
-from .gpkg_rows import (CHUNK, GEOMETRY_COLUMN, Bound, Copied, Loaded, PartJob, create_part, level_rows,
+from .gpkg_rows import (CHUNK, GEOMETRY_COLUMN, Bound, Copied, Loaded, PartJob, PointPart, create_part, level_rows,
                         point_rows, triangle_boxes, write_part)
 from .hierarchy import LEVEL_ARRAYS, SPLIT_NAMES, Hierarchy, Level
 from .rtree import PackJob, PointBoxes, TileBoxes, bulk_rtree, fill, node_size, packed, rtree_box, write_packed
@@ -164,6 +165,11 @@ class _Writer:
         self.tmp, self.h, self.dem, self.styles = tmp, hierarchy, dem, styles
         self.progress, self.is_cancelled, self.workers = progress, is_cancelled, workers
         self.layers = [f"level_{k}" for k in range(1, len(hierarchy.levels) + 1)]
+        # The tables in the order they are written (by their index in layers + ["points"]): the points,
+        # then the levels from the finest. The last is then the smallest: with workers, what this process
+        # does alone after their last part (its R*tree and index) is short. Borneo, 2 workers: the
+        # writer 50-53 -> 46 s, where the finest level's R*tree and index, then the points, took 13 s alone.
+        self.order = [len(self.layers)] + list(range(len(self.layers) - 1, -1, -1))
         self.tile_size = getattr(hierarchy, "tile_size", 0)
         self.level_fields = _LEVEL_FIELDS + (_TILE_FIELD if self.tile_size else ())
         # tri_id: consecutive over the levels, from 1: offsets[k] + index + 1.
@@ -171,8 +177,20 @@ class _Writer:
         # Progress in rows: each is inserted, then indexed (_INDEX_SHARE of the work).
         self.total = (int(self.offsets[-1]) + hierarchy.n_points) * (1 + _INDEX_SHARE) or 1
         self.done = 0
-        self.x, self.y = dem.post_xy(hierarchy.point_row, hierarchy.point_col)
         self.z = np.asarray(hierarchy.point_z, np.float64)
+
+    @functools.cached_property
+    def _xy(self):
+        """The points' coordinates, made when first needed: a tiled run's workers make their own."""
+        return self.dem.post_xy(self.h.point_row, self.h.point_col)
+
+    @property
+    def x(self):
+        return self._xy[0]
+
+    @property
+    def y(self):
+        return self._xy[1]
 
     def run(self):
         # Failures are raised with GDAL's message; printing each of them too (on a full disk, twenty
@@ -203,8 +221,8 @@ class _Writer:
             columns = [tuple(name for name, _ in self.level_fields)] * len(self.layers) + [
                 tuple(name for name, _ in _POINT_FIELDS)]
             with self._chunks(con, tables, columns, srs_id) as chunks:
-                for k, table in enumerate(tables):
-                    level = k < len(self.layers)
+                for k in self.order:
+                    table, level = tables[k], k < len(self.layers)
                     rows, tree = chunks[k]
                     self._insert(con, table, columns[k], rows, int(self.offsets[k]) + 1 if level else 1,
                                  self.h.levels[k].n_triangles if level else self.h.n_points, tree)
@@ -262,9 +280,14 @@ class _Writer:
         return parts + [range(0, self.h.n_points, _PART_ROWS)]
 
     def _part_jobs(self, parts, columns, creates, srs_id, paths, node_bytes, trees):
-        """The workers' jobs, table after table, made as they are drawn: the table's R*tree (rtree.PackJob)
-        first, then its PartJobs."""
-        for k, level in enumerate(self.h.levels):
+        """The workers' jobs, table after table in the order written, made as they are drawn: the table's
+        R*tree (rtree.PackJob) first, then its PartJobs."""
+        for k in self.order:
+            if k == len(self.h.levels):
+                yield from self._point_jobs(parts[k], columns[k], creates[k], srs_id[k], paths[k], node_bytes[k],
+                                            trees[k])
+                continue
+            level = self.h.levels[k]
             offset, above = int(self.offsets[k]), int(self.offsets[k - 1]) if k else None
             boxes = (TileBoxes(tuple(parts[k]), level.n_triangles) if hasattr(level, "sources")
                      else Loaded(self._level_boxes(level)))
@@ -281,12 +304,14 @@ class _Writer:
                 data = (piece, self.x[corners].ravel(), self.y[corners].ravel(), self.z[corners].ravel())
                 yield PartJob(level_rows, Loaded(data), (offset, part, above, srs_id[k], False), columns[k],
                               creates[k], path)
+
+    def _point_jobs(self, parts, columns, create, srs_id, paths, node_bytes, tree):
         h = self.h
-        yield PackJob(PointBoxes(h.point_row, h.point_col, self.dem.geotransform), node_bytes[-1], 1, trees[-1])
-        for a, path in zip(parts[-1], paths[-1]):
+        yield PackJob(PointBoxes(h.point_row, h.point_col, self.dem.geotransform), node_bytes, 1, tree)
+        for a, path in zip(parts, paths):
             b = min(a + _PART_ROWS, self.h.n_points)
-            yield PartJob(point_rows, Loaded((self._points(a, b), self.x[a:b], self.y[a:b])), (a, srs_id[-1]),
-                          columns[-1], creates[-1], path)
+            yield PartJob(point_rows, PointPart(self._points(a, b), self.dem.geotransform), (a, srs_id), columns,
+                          create, path)
 
     def _level_boxes(self, level):
         """An untiled level's triangles' boxes as its R*tree holds them."""
@@ -412,14 +437,14 @@ class _Writer:
             con.execute(f'DROP TRIGGER "{name}"')
         done = 0
         for chunk in chunks:
-            box = chunk.insert(con, table, columns)
+            rows, box = chunk.insert(con, table, columns)  # box: the rows' boxes, or their extent as one
             if boxes is not None:
-                boxes[done:done + len(box)] = rtree_box(box)
+                boxes[done:done + rows] = rtree_box(box)
             if len(box):
                 extent = [min(extent[0], box[:, 0].min()), max(extent[1], box[:, 1].max()),
                           min(extent[2], box[:, 2].min()), max(extent[3], box[:, 3].max())]
-            done += len(box)
-            self._tick(len(box))
+            done += rows
+            self._tick(rows)
         rtree = f"rtree_{table}_{GEOMETRY_COLUMN}"
         if tree is None:
             bulk_rtree(con, rtree, first_id, boxes)

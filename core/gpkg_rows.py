@@ -7,12 +7,14 @@ file of its own, and the writer copies it into the GeoPackage with one INSERT ..
 which SQLite runs about ten times faster than Python binds the same rows.
 """
 import itertools
+import math
 import os
 import sqlite3
 from dataclasses import dataclass
 
 import numpy as np
 
+from .dem import post_xy
 from .errors import Cancelled
 from .hierarchy import SPLIT_NAMES
 
@@ -69,8 +71,13 @@ def level_rows(piece, x, y, z, level_offset, start, above, srs_id, tiled, chunk=
 def triangle_boxes(x, y, corners):
     """(n, 4) boxes minx, maxx, miny, maxy of the triangles whose (n, 3) corners index x and y."""
     c = np.asarray(corners, np.int64)
-    cx, cy = x[c], y[c]
-    return np.stack([cx.min(1), cx.max(1), cy.min(1), cy.max(1)], axis=1)
+    box = np.empty((len(c), 4))
+    for j, v in ((0, x), (2, y)):
+        # Corner by corner: a reduction along an axis of three is several times slower (measured).
+        a, b, d = v[c[:, 0]], v[c[:, 1]], v[c[:, 2]]
+        box[:, j] = np.minimum(np.minimum(a, b), d)
+        box[:, j + 1] = np.maximum(np.maximum(a, b), d)
+    return box
 
 
 def point_rows(points, x, y, start, srs_id, chunk=CHUNK):
@@ -111,9 +118,9 @@ class Bound:
     box: np.ndarray
 
     def insert(self, con, table, columns):
-        """Insert the rows; their boxes."""
+        """Insert the rows: (their number, their boxes)."""
         bind_rows(con, table, columns, self.rows, len(self.box))
-        return self.box
+        return len(self.box), self.box
 
 
 @dataclass(frozen=True)
@@ -123,18 +130,19 @@ class Copied:
     path: str
 
     def insert(self, con, table, columns):
+        """Copy the rows: (their number, their extent as one box)."""
         con.execute("COMMIT")  # SQLite refuses ATTACH inside a transaction
         con.execute("ATTACH DATABASE ? AS part", (self.path,))
         try:
             # The very statement SQLite copies as stored records, without decoding them: the part's
             # table is the target's (create_part), no column list, no ORDER BY (it goes in fid order).
             con.execute(f'INSERT INTO "{table}" SELECT * FROM part.rows')
-            (data,) = con.execute("SELECT data FROM part.boxes").fetchone()
+            rows, *extent = con.execute("SELECT * FROM part.extent").fetchone()
         finally:
             con.execute("DETACH DATABASE part")
         con.execute("BEGIN")
         os.remove(self.path)
-        return np.frombuffer(data, np.float64).reshape(-1, 4)
+        return rows, np.array([extent] if rows else np.zeros((0, 4)), np.float64)
 
 
 def create_part(con, table):
@@ -162,22 +170,24 @@ class PartJob:
 
 
 def write_part(job, is_cancelled):
-    """In a worker: bind the job's rows into a new SQLite file at job.path, with their boxes."""
+    """In a worker: bind the job's rows into a new SQLite file at job.path, with their number and extent."""
     con = sqlite3.connect(job.path, isolation_level=None)
     try:
         con.execute("PRAGMA journal_mode = OFF")  # a scratch file, removed on any failure
         con.execute("PRAGMA synchronous = OFF")
         con.execute(job.create)
-        con.execute("CREATE TABLE boxes (data BLOB)")
+        con.execute("CREATE TABLE extent (rows INTEGER, minx REAL, maxx REAL, miny REAL, maxy REAL)")
         con.execute("BEGIN")
-        boxes = []
+        n, extent = 0, [math.inf, -math.inf, math.inf, -math.inf]
         for rows, box in job.rows(*job.source(), *job.args, chunk=_PART_CHUNK):
             if is_cancelled():
                 raise Cancelled()
             bind_rows(con, "rows", job.columns, rows, len(box))
-            boxes.append(box)
-        data = np.concatenate(boxes) if boxes else np.zeros((0, 4))
-        con.execute("INSERT INTO boxes VALUES (?)", (np.ascontiguousarray(data, np.float64).tobytes(),))
+            if len(box):  # the writer needs only the extent: the R*tree is packed from boxes of its own
+                extent = [min(extent[0], box[:, 0].min()), max(extent[1], box[:, 1].max()),
+                          min(extent[2], box[:, 2].min()), max(extent[3], box[:, 3].max())]
+            n += len(box)
+        con.execute("INSERT INTO extent VALUES (?, ?, ?, ?, ?)", (n, *map(float, extent)))
         con.execute("COMMIT")
     except BaseException:
         con.close()
@@ -188,6 +198,18 @@ def write_part(job, is_cancelled):
         raise
     con.close()
     return job.path
+
+
+@dataclass(frozen=True)
+class PointPart:
+    """A run of points (row, col, level, filled, z) whose coordinates are made where they are written:
+    what travels is half as much (a worker's jobs wait in a queue, up to 32 of them)."""
+
+    points: dict
+    geotransform: tuple
+
+    def __call__(self):
+        return (self.points, *post_xy(self.geotransform, self.points["row"], self.points["col"]))
 
 
 @dataclass(frozen=True)

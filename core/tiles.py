@@ -7,6 +7,7 @@ fixes every seam's vertices for every level from that seam's profile (seams.py).
 TileTask then holds all a worker needs: it reads its own window through GDAL (run_tile)
 and returns its hierarchy as plain arrays (TileResult), which merge.py joins.
 """
+import contextlib
 import functools
 import os
 import tempfile
@@ -20,7 +21,7 @@ from .errors import Cancelled, InputError
 from .hierarchy import LEVEL_ARRAYS
 from .merge import TileScan
 from .safe_output import check_output_path, part_name, remove_stale_parts
-from .workers import check_workers, run_tasks
+from .workers import check_workers, run_tasks, shared_pool
 from .seams import TileSeams, refine_profile
 from .start import choose_cell, start_lines
 from .triangulate import build_hierarchy, check_options
@@ -280,13 +281,15 @@ def write_tiled(path, output, tolerances, tile_size, *, band=1, workers=1, sched
     try:
         # Roughest first (by their seams' vertices): the last tiles to end are then small ones.
         order = sorted(plan.tasks, key=lambda task: -_roughness(task))
-        run_tasks(run_tile, order, workers=workers, scheduler=scheduler, is_cancelled=alive, on_result=keep)
-        merged = scan.merge(functools.partial(_load_part, parts), plan.dem.spacing, plan.tolerances,
-                            options.get("method", "adaptive"), plan.options, plan.size, alive)
-        alive()
-        # The rows are bound on this machine: with a scheduler, by one process per core here.
-        write_geopackage(output, merged, plan.dem, progress=lambda f: progress(0.75 + 0.25 * f),
-                         is_cancelled=alive, log=log, styles=styles, workers=0 if scheduler else workers)
+        # The rows are bound on this machine: with a scheduler, by one process per core here, started
+        # for the writer; without, by the processes that ran the tiles.
+        with contextlib.nullcontext() if scheduler else shared_pool(workers):
+            run_tasks(run_tile, order, workers=workers, scheduler=scheduler, is_cancelled=alive, on_result=keep)
+            merged = scan.merge(functools.partial(_load_part, parts), plan.dem.spacing, plan.tolerances,
+                                options.get("method", "adaptive"), plan.options, plan.size, alive)
+            alive()
+            write_geopackage(output, merged, plan.dem, progress=lambda f: progress(0.75 + 0.25 * f),
+                             is_cancelled=alive, log=log, styles=styles, workers=0 if scheduler else workers)
     finally:
         for name in parts.values():
             try:

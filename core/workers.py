@@ -67,10 +67,41 @@ def _in_worker(fn, task):
     return fn(task, _stop.is_set)
 
 
+_shared = None  # (pool, stop) while a shared_pool() block runs
+
+
+@contextlib.contextmanager
+def shared_pool(workers):
+    """Within the block, the runs in processes here (run_tasks, ordered_results) share the same
+    `workers` processes (0: one per core), started once: a tiled run's tiles, then its writer's parts.
+    Each process then counts once in the memory of the run, not once per stage (Borneo: 2 x 150 MB)."""
+    global _shared
+    workers = workers or os.cpu_count() or 1
+    if workers == 1 or _shared is not None:
+        yield
+        return
+    with _process_pool(workers) as shared:
+        _shared = shared
+        try:
+            yield
+        finally:
+            _shared = None
+
+
 @contextlib.contextmanager
 def _process_pool(workers):
     """(pool, stop): `workers` processes and the flag that tells their tasks to stop, set on the way
-    out of the block by an exception (a cancel, a failed task, a closed generator)."""
+    out of the block by an exception (a cancel, a failed task, a closed generator). Inside a
+    shared_pool() block, its processes, whatever `workers` is."""
+    if _shared is not None:
+        pool, stop = _shared
+        try:
+            yield pool, stop
+        except BaseException:
+            stop.set()  # the run ends: the shared pool stops with it
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+        return
     # Fresh interpreters (spawn), not forks of this process: a fork would inherit the caller's
     # memory (QGIS's included) and its threads.
     context = multiprocessing.get_context("spawn")

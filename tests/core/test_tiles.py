@@ -1,6 +1,7 @@
 # SPDX-License-Identifier: GPL-2.0-or-later
 """Tiled runs: seams that conform at every level, the same output every way it is run, and nothing
 left behind when a tile is cancelled or fails."""
+import concurrent.futures
 import functools
 import itertools
 import os
@@ -223,6 +224,23 @@ def test_the_same_output_in_process_with_two_workers_and_on_a_local_cluster(seam
         write_tiled(seam_voids, cluster, [40, 20, 10], 101, scheduler=local.scheduler_address)
     assert content(one) == content(two) == content(cluster)
     assert sorted(os.listdir(tmp_path)) == ["cluster.gpkg", "one.gpkg", "two.gpkg"]
+
+
+def test_a_tiled_run_starts_its_worker_processes_once(seam_voids, tmp_path, monkeypatch):
+    """The tiles, then the writer's parts and R*trees, run in the same processes: each counts once in
+    the memory of the run."""
+    pools = []
+
+    class Counted(concurrent.futures.ProcessPoolExecutor):
+        def __init__(self, *args, **kwargs):
+            pools.append(args)
+            super().__init__(*args, **kwargs)
+    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", Counted)
+    write_tiled(seam_voids, tmp_path / "two.gpkg", [40, 20, 10], 101, workers=2)
+    assert pools == [(2,)]
+    write_tiled(seam_voids, tmp_path / "one.gpkg", [40, 20, 10], 101, workers=1)
+    assert pools == [(2,)]
+    assert content(tmp_path / "one.gpkg") == content(tmp_path / "two.gpkg")
 
 
 def test_cancel_after_the_first_tile_leaves_no_output_and_no_part_file(seam_voids, tmp_path):

@@ -167,8 +167,8 @@ class _Writer:
         self.layers = [f"level_{k}" for k in range(1, len(hierarchy.levels) + 1)]
         # The tables in the order they are written (by their index in layers + ["points"]): the points,
         # then the levels from the finest. The last is then the smallest: with workers, what this process
-        # does alone after their last part (its R*tree and index) is short. Borneo, 2 workers: the
-        # writer 50-53 -> 46 s, where the finest level's R*tree and index, then the points, took 13 s alone.
+        # does alone after their last part (its R*tree and index) is short: on the Borneo strip, with the
+        # points last, their copy and R*tree after the finest level's R*tree and index took 13 s.
         self.order = [len(self.layers)] + list(range(len(self.layers) - 1, -1, -1))
         self.tile_size = getattr(hierarchy, "tile_size", 0)
         self.level_fields = _LEVEL_FIELDS + (_TILE_FIELD if self.tile_size else ())

@@ -74,7 +74,8 @@ _shared = None  # (pool, stop) while a shared_pool() block runs
 def shared_pool(workers):
     """Within the block, the runs in processes here (run_tasks, ordered_results) share the same
     `workers` processes (0: one per core), started once: a tiled run's tiles, then its writer's parts.
-    Each process then counts once in the memory of the run, not once per stage (Borneo: 2 x 150 MB)."""
+    Each process then counts once in the memory of the run, not once per stage (Borneo, 2 workers:
+    the peaks summed over the processes, 1.35-1.6 -> 1.16 GB)."""
     global _shared
     workers = workers or os.cpu_count() or 1
     if workers == 1 or _shared is not None:

@@ -27,7 +27,7 @@ from osgeo import gdal, ogr, osr
 
 from .errors import Cancelled, InputError
 from .gpkg_rows import (CHUNK, GEOMETRY_COLUMN, Bound, Copied, Loaded, PartJob, PointPart, create_part, level_rows,
-                        point_rows, triangle_boxes, write_part)
+                        point_rows, triangle_boxes, widened, write_part)
 from .hierarchy import LEVEL_ARRAYS, SPLIT_NAMES, Hierarchy, Level
 from .rtree import PackJob, PointBoxes, TileBoxes, bulk_rtree, fill, node_size, packed, rtree_box, write_packed
 from .safe_output import check_output_path, part_sibling, written_atomically
@@ -440,9 +440,7 @@ class _Writer:
             rows, box = chunk.insert(con, table, columns)  # box: the rows' boxes, or their extent as one
             if boxes is not None:
                 boxes[done:done + rows] = rtree_box(box)
-            if len(box):
-                extent = [min(extent[0], box[:, 0].min()), max(extent[1], box[:, 1].max()),
-                          min(extent[2], box[:, 2].min()), max(extent[3], box[:, 3].max())]
+            extent = widened(extent, box)
             done += rows
             self._tick(rows)
         rtree = f"rtree_{table}_{GEOMETRY_COLUMN}"

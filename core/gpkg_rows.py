@@ -183,9 +183,7 @@ def write_part(job, is_cancelled):
             if is_cancelled():
                 raise Cancelled()
             bind_rows(con, "rows", job.columns, rows, len(box))
-            if len(box):  # the writer needs only the extent: the R*tree is packed from boxes of its own
-                extent = [min(extent[0], box[:, 0].min()), max(extent[1], box[:, 1].max()),
-                          min(extent[2], box[:, 2].min()), max(extent[3], box[:, 3].max())]
+            extent = widened(extent, box)  # the writer needs only this: the R*tree is packed from boxes of its own
             n += len(box)
         con.execute("INSERT INTO extent VALUES (?, ?, ?, ?, ?)", (n, *map(float, extent)))
         con.execute("COMMIT")
@@ -198,6 +196,14 @@ def write_part(job, is_cancelled):
         raise
     con.close()
     return job.path
+
+
+def widened(extent, boxes):
+    """The extent [minx, maxx, miny, maxy] grown to hold the (n, 4) boxes."""
+    if not len(boxes):
+        return extent
+    return [min(extent[0], boxes[:, 0].min()), max(extent[1], boxes[:, 1].max()),
+            min(extent[2], boxes[:, 2].min()), max(extent[3], boxes[:, 3].max())]
 
 
 @dataclass(frozen=True)

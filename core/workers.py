@@ -94,14 +94,9 @@ def _process_pool(workers):
     """(pool, stop): `workers` processes and the flag that tells their tasks to stop, set on the way
     out of the block by an exception (a cancel, a failed task, a closed generator). Inside a
     shared_pool() block, its processes, whatever `workers` is."""
-    if _shared is not None:
-        pool, stop = _shared
-        try:
-            yield pool, stop
-        except BaseException:
-            stop.set()  # the run ends: the shared pool stops with it
-            pool.shutdown(wait=True, cancel_futures=True)
-            raise
+    if _shared is not None:  # a failure here ends the run: the shared pool stops with it
+        with _stopped_on_failure(*_shared):
+            yield _shared
         return
     # Fresh interpreters (spawn), not forks of this process: a fork would inherit the caller's
     # memory (QGIS's included) and its threads.
@@ -110,14 +105,21 @@ def _process_pool(workers):
     stop = context.Event()
     with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context, initializer=_start_worker,
                                                 initargs=(stop,)) as pool:
-        try:
+        with _stopped_on_failure(pool, stop):
             yield pool, stop
-        except BaseException:
-            stop.set()
-            # cancel_futures, not each future's cancel(): Python 3.11's pool can miss the last wake-up
-            # after futures cancelled one by one, and its shutdown then waits for ever.
-            pool.shutdown(wait=True, cancel_futures=True)
-            raise
+
+
+@contextlib.contextmanager
+def _stopped_on_failure(pool, stop):
+    """On an exception out of the block: the tasks told to stop, the queued ones dropped."""
+    try:
+        yield
+    except BaseException:
+        stop.set()
+        # cancel_futures, not each future's cancel(): Python 3.11's pool can miss the last wake-up
+        # after futures cancelled one by one, and its shutdown then waits for ever.
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
 
 
 def _in_processes(fn, tasks, workers, is_cancelled, on_result):

@@ -237,9 +237,9 @@ class _Writer:
         """Per table: its rows' chunks (gpkg_rows.Bound or Copied) in order, and None or the file its
         R*tree is packed into by a worker (rtree.write_packed), there once the chunks are drawn."""
         if self.workers == 1:
-            chunks = [(Bound(rows, box) for rows, box in self._level_rows(k, level, srs_id[k]))
+            chunks = [(Bound(values, box) for values, box in self._level_rows(k, level, srs_id[k]))
                       for k, level in enumerate(self.h.levels)]
-            chunks.append(Bound(rows, box) for rows, box in
+            chunks.append(Bound(values, box) for values, box in
                           point_rows(self._points(0, self.h.n_points), self.x, self.y, 0, srs_id[-1]))
             yield [(rows, None) for rows in chunks]
             return

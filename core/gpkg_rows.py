@@ -21,7 +21,7 @@ from .hierarchy import SPLIT_NAMES
 CHUNK = 50_000  # rows built at a time: bounds memory, and how often is_cancelled() is asked
 # Rows per INSERT: binding a row's values from Python costs more than SQLite storing it, and one
 # statement of many rows pays the per-statement part once (1.5x faster than executemany, measured).
-# 64 rows of 13 values stay under the 999 variables the oldest SQLite builds allow.
+# 64 rows of at most 13 bound values stay under the 999 variables the oldest SQLite builds allow.
 ROWS_PER_INSERT = 64
 _PART_CHUNK = 10_000  # a writer's worker builds fewer rows at a time: it is one of several processes
 GEOMETRY_COLUMN = "geom"
@@ -40,7 +40,8 @@ _WKB_POLYGON_Z, _WKB_POINT_Z = 1003, 1001
 
 
 def level_rows(piece, x, y, z, level_offset, start, above, srs_id, tiled, chunk=CHUNK):
-    """(rows, boxes) per chunk of the rows start, start + 1, ... of a level; boxes: minx, maxx, miny, maxy.
+    """(values, boxes) per chunk of the rows start, start + 1, ... of a level (values: bind_rows's);
+    boxes: minx, maxx, miny, maxy.
 
     piece: triangles (point ids), parent (index in the level above), neighbours (index in this
     level, -1: none), max_error, sliver, split, and tile when tiled; corners, when there, index
@@ -58,14 +59,16 @@ def level_rows(piece, x, y, z, level_offset, start, above, srs_id, tiled, chunk=
         parent = [None] * (b - a) if above is None else _ids(piece["parent"][a:b], above)
         nbr = np.asarray(piece["neighbours"][a:b])
         v = (np.asarray(piece["triangles"][a:b], np.int64) + 1).T.tolist()
-        columns = [ids, blobs, ids, parent, _ids(nbr[:, 0], level_offset), _ids(nbr[:, 1], level_offset),
-                   _ids(nbr[:, 2], level_offset), v[0], v[1], v[2],
-                   np.asarray(piece["max_error"][a:b], np.float64).tolist(),
-                   np.asarray(piece["sliver"][a:b], np.float64).tolist(),
-                   names[np.asarray(piece["split"][a:b], np.intp)].tolist()]
+        values = [ids, blobs, parent, _ids(nbr[:, 0], level_offset), _ids(nbr[:, 1], level_offset),
+                  _ids(nbr[:, 2], level_offset), v[0], v[1], v[2],
+                  np.asarray(piece["max_error"][a:b], np.float64).tolist(),
+                  np.asarray(piece["sliver"][a:b], np.float64).tolist(),
+                  names[np.asarray(piece["split"][a:b], np.intp)].tolist()]
         if tiled:
-            columns.append(piece["tile"][a:b].tolist())
-        yield zip(*columns), box
+            tile = np.asarray(piece["tile"][a:b])
+            # A tile's piece is one tile: a value written into the statement, not bound once per row.
+            values.append(int(tile[0]) if len(tile) and (tile == tile[0]).all() else tile.tolist())
+        yield values, box
 
 
 def triangle_boxes(x, y, corners):
@@ -81,8 +84,8 @@ def triangle_boxes(x, y, corners):
 
 
 def point_rows(points, x, y, start, srs_id, chunk=CHUNK):
-    """(rows, boxes) per chunk of the points start + 1, start + 2, ...: points holds row, col,
-    level, filled and z, x and y their coordinates."""
+    """(values, boxes) per chunk of the points start + 1, start + 2, ... (values: bind_rows's): points
+    holds row, col, level, filled and z, x and y their coordinates."""
     n = len(x)
     for a in range(0, n, chunk):
         b = min(a + chunk, n)
@@ -91,35 +94,47 @@ def point_rows(points, x, y, start, srs_id, chunk=CHUNK):
         record["order"], record["type"] = 1, _WKB_POINT_Z
         record["xyz"] = np.stack([x[a:b], y[a:b], points["z"][a:b]], axis=1)
         ids = np.arange(start + a + 1, start + b + 1).tolist()
-        rows = zip(ids, split_records(record), ids, points["row"][a:b].tolist(), points["col"][a:b].tolist(),
-                   points["level"][a:b].tolist(), np.asarray(points["filled"][a:b]).astype(np.int8).tolist(),
-                   np.asarray(points["z"][a:b], np.float64).tolist())
-        yield rows, np.stack([x[a:b], x[a:b], y[a:b], y[a:b]], axis=1)
+        values = [ids, split_records(record), points["row"][a:b].tolist(), points["col"][a:b].tolist(),
+                  points["level"][a:b].tolist(), np.asarray(points["filled"][a:b]).astype(np.int8).tolist(),
+                  np.asarray(points["z"][a:b], np.float64).tolist()]
+        yield values, np.stack([x[a:b], x[a:b], y[a:b], y[a:b]], axis=1)
 
 
-def bind_rows(con, table, columns, rows, n):
-    """Insert n rows (tuples of fid, geometry, then the columns' values) into `table`."""
-    width = len(columns) + 2
-    row = f'({", ".join("?" * width)})'
+def bind_rows(con, table, columns, values, n):
+    """Insert n rows into `table`: values holds, per column, a list of n values or one int for every
+    row; first the fid, then the geometry, then the columns' but the first (an id: the fid again)."""
+    # Binding a value from Python is what costs: the id takes the fid's parameter (numbered
+    # parameters), and a column of one value is written into the statement.
+    bound = [v for v in values if isinstance(v, list)]
+    width = len(bound)
+    number = itertools.count(1)
+    cells = [next(number) if isinstance(v, list) else str(int(v)) for v in values]
+    cells.insert(2, cells[0])
+
+    def many(k):
+        return ", ".join("(" + ", ".join(f"?{r * width + c}" if isinstance(c, int) else c for c in cells) + ")"
+                         for r in range(k))
+    flat = [None] * (n * width)
+    for k, v in enumerate(bound):
+        flat[k::width] = v  # a list of other than n values is refused here
     sql = f'INSERT INTO "{table}" (fid, {GEOMETRY_COLUMN}, {", ".join(columns)}) VALUES '
-    values = list(itertools.chain.from_iterable(rows))
     whole = n // ROWS_PER_INSERT * ROWS_PER_INSERT * width
     step = ROWS_PER_INSERT * width
-    con.executemany(sql + ", ".join([row] * ROWS_PER_INSERT), (values[i:i + step] for i in range(0, whole, step)))
-    if whole < len(values):
-        con.execute(sql + ", ".join([row] * ((len(values) - whole) // width)), values[whole:])
+    con.executemany(sql + many(ROWS_PER_INSERT), (flat[i:i + step] for i in range(0, whole, step)))
+    if whole < len(flat):
+        con.execute(sql + many((len(flat) - whole) // width), flat[whole:])
 
 
 @dataclass(frozen=True)
 class Bound:
     """Rows bound here, in the writer's process."""
 
-    rows: object
+    values: object
     box: np.ndarray
 
     def insert(self, con, table, columns):
         """Insert the rows: (their number, their boxes)."""
-        bind_rows(con, table, columns, self.rows, len(self.box))
+        bind_rows(con, table, columns, self.values, len(self.box))
         return len(self.box), self.box
 
 
@@ -179,10 +194,10 @@ def write_part(job, is_cancelled):
         con.execute("CREATE TABLE extent (rows INTEGER, minx REAL, maxx REAL, miny REAL, maxy REAL)")
         con.execute("BEGIN")
         n, extent = 0, [math.inf, -math.inf, math.inf, -math.inf]
-        for rows, box in job.rows(*job.source(), *job.args, chunk=_PART_CHUNK):
+        for values, box in job.rows(*job.source(), *job.args, chunk=_PART_CHUNK):
             if is_cancelled():
                 raise Cancelled()
-            bind_rows(con, "rows", job.columns, rows, len(box))
+            bind_rows(con, "rows", job.columns, values, len(box))
             extent = widened(extent, box)  # the writer needs only this: the R*tree is packed from boxes of its own
             n += len(box)
         con.execute("INSERT INTO extent VALUES (?, ?, ?, ?, ?)", (n, *map(float, extent)))

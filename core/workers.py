@@ -155,7 +155,12 @@ def ordered_results(fn, tasks, workers, is_cancelled=None, ahead=2):
                 except concurrent.futures.TimeoutError:
                     if is_cancelled():
                         raise Cancelled() from None
-            yield result
+            try:
+                yield result
+            except GeneratorExit:
+                if not queued:  # closed with nothing queued (after its last result): a shared pool goes on
+                    return
+                raise
 
 
 def python_executable():

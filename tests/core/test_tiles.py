@@ -24,7 +24,7 @@ from core.merge import TileScan, merge_tiles
 from core.seams import refine_profile
 from core.tiles import bounds, plan_tiles, run_tile, write_tiled
 from core.triangulate import build_hierarchy
-from core.workers import ordered_results
+from core.workers import ordered_results, shared_pool
 from invariants import check_hierarchy
 from part_files import part_files
 from test_random_terrain import nodata, terrain
@@ -354,6 +354,15 @@ def test_ordered_results_come_in_order_drawing_at_most_ahead_per_worker(ahead):
     # A lazy iterable's tasks are made only so far ahead: an untiled level's carry their rows.
     assert len(drawn) == 2 * ahead
     assert [first] + list(results) == [i * i for i in range(40)]
+
+
+def test_results_closed_after_the_last_leave_a_shared_pool_running():
+    # The writer closes its results when done: the pool it shares must not stop with them.
+    with shared_pool(2):
+        results = ordered_results(_square, range(3), 2)
+        assert [next(results) for _ in range(3)] == [0, 1, 4]
+        results.close()
+        assert list(ordered_results(_square, range(5), 2)) == [0, 1, 4, 9, 16]
 
 
 @pytest.mark.parametrize("call, message", [

@@ -429,7 +429,9 @@ class Document:
                  "`bench/tiles.py`: the command line with `--tile-size`, `--workers 1` and `--workers 2`, and through "
                  "a 2-worker `LocalCluster`; memory is each process's peak (VmHWM), summed over the run's processes. "
                  f"1 and 2 workers {tiles_bench.PAIRS} times each, in turn, their median shown; the others one run "
-                 "each (the targets are those of issue 14).", "", "```", *lines, "```", "")
+                 "each (the targets are those of issue 14). The CPU line is the whole machine's, from `/proc/stat`: "
+                 "time *stolen* is time a core of this virtual machine had work and the hypervisor ran something "
+                 "else.", "", "```", *lines, "```", "")
 
     def plots(self, out, z, valid, spacing, name):
         from . import plots

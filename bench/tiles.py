@@ -45,6 +45,19 @@ def run_cli(dem, out, extra=()):
     return timed_tree(command, dict(os.environ, GDAL_PAM_ENABLED="NO"))
 
 
+def host_seconds():
+    """(busy, stolen, idle) CPU seconds of the whole machine so far, summed over its cores, from
+    /proc/stat; None without it. Stolen: time the hypervisor ran something else while a core of
+    this virtual machine had work."""
+    try:
+        with open("/proc/stat") as stat:
+            user, nice, system, idle, iowait, irq, softirq, steal = map(int, stat.readline().split()[1:9])
+    except (OSError, ValueError):
+        return None
+    hz = os.sysconf("SC_CLK_TCK")
+    return (user + nice + system + irq + softirq) / hz, steal / hz, (idle + iowait) / hz
+
+
 def level_counts(path):
     con = sqlite3.connect(path)
     try:
@@ -152,9 +165,17 @@ def measure(T=TILE_SIZE, quick=False):
         one, two = os.path.join(work, "one.gpkg"), os.path.join(work, "two.gpkg")
         pairs = []
         n_pairs = 1 if quick else PAIRS
+        cpu = {1: [], 2: []}  # per run: (busy core-seconds, stolen seconds, the stolen share of the cores' time)
         for _ in range(n_pairs):
-            pairs.append((run_cli(dem, one, ["--tile-size", str(T), "--workers", "1"]),
-                          run_cli(dem, two, ["--tile-size", str(T), "--workers", "2"])))
+            pair = []
+            for workers, out in ((1, one), (2, two)):
+                before = host_seconds()
+                pair.append(run_cli(dem, out, ["--tile-size", str(T), "--workers", str(workers)]))
+                after = host_seconds()
+                if before and after:
+                    busy, steal, idle = (b - a for a, b in zip(before, after))
+                    cpu[workers].append((busy, steal, steal / max(busy + steal + idle, 1e-9)))
+            pairs.append(tuple(pair))
         (s1, m1, p1), (s2, m2, p2) = (_median_run([pair[i] for pair in pairs]) for i in (0, 1))
         median = f"median of {_count(n_pairs, 'run', 'runs')}"
         say(f"tiled, 1 worker:       {s1:7.1f} s  {m1:7.0f} MB  ({_count(p1, 'process', 'processes')}; {median})")
@@ -176,6 +197,12 @@ def measure(T=TILE_SIZE, quick=False):
         say(f"  this machine: one tile's engine work {alone:.1f} s alone, {pair:.1f} s for two copies at once: two "
             f"processes do {2 * alone / pair:.2f}x the work of one, so even a run that is all parallel work "
             f"takes at best {pair / (2 * alone):.2f} of its 1-worker time here")
+        if cpu[1] and cpu[2]:
+            # Stolen: time a core of this virtual machine had work and the hypervisor ran something else.
+            b_1, s_1, f_1, b_2, s_2, f_2 = (statistics.median(run[i] for run in cpu[w])
+                                            for w in (1, 2) for i in range(3))
+            say(f"  CPU (/proc/stat, medians of the runs): 1 worker {b_1:.1f} core-s busy, {s_1:.1f} s stolen by the "
+                f"host ({f_1:.1%} of the cores' time); 2 workers {b_2:.1f} core-s busy, {s_2:.1f} s stolen ({f_2:.1%})")
         a, b = level_counts(untiled), level_counts(one)
         ratios = [y / x for x, y in zip(a, b)]
         say("triangles, tiled / untiled, per level: " + ", ".join(f"{r:.3f}" for r in ratios)

@@ -198,7 +198,6 @@ def measure(T=TILE_SIZE, quick=False):
             f"processes do {2 * alone / pair:.2f}x the work of one, so even a run that is all parallel work "
             f"takes at best {pair / (2 * alone):.2f} of its 1-worker time here")
         if cpu[1] and cpu[2]:
-            # Stolen: time a core of this virtual machine had work and the hypervisor ran something else.
             b_1, s_1, f_1, b_2, s_2, f_2 = (statistics.median(run[i] for run in cpu[w])
                                             for w in (1, 2) for i in range(3))
             say(f"  CPU (/proc/stat, medians of the runs): 1 worker {b_1:.1f} core-s busy, {s_1:.1f} s stolen by the "

@@ -247,13 +247,15 @@ def _merged(scan, load, spacing, tolerances, method, options, tile_size):
         off = tiles.offsets(k)
         order = np.argsort(key, kind="stable")
         pair = np.flatnonzero(key[order][1:] == key[order][:-1])
-        a, b = order[pair], order[pair + 1]
-        found = {}
-        for x, y in ((a, b), (b, a)):
-            for i in np.unique(tile[x]):
-                sel = tile[x] == i
-                found.setdefault(int(i), []).append((t[x][sel], e[x][sel], off[tile[y][sel]] + t[y][sel]))
-        tiles.links[k - 1] = {i: tuple(np.concatenate(parts) for parts in zip(*v)) for i, v in found.items()}
+        # Each pair both ways (here: a tile's edge, there: the same edge in its neighbour), grouped by
+        # tile with one sort: a scan per tile would cost tiles x edges.
+        here = np.concatenate([order[pair], order[pair + 1]])
+        there = np.concatenate([order[pair + 1], order[pair]])
+        by_tile = np.argsort(tile[here], kind="stable")
+        here, there = here[by_tile], there[by_tile]
+        cuts = np.flatnonzero(np.diff(tile[here])) + 1
+        tiles.links[k - 1] = {int(tile[h[0]]): (t[h], e[h], off[tile[o]] + t[o])
+                              for h, o in zip(np.split(here, cuts), np.split(there, cuts)) if len(h)}
 
     counts = tiles.counts.sum(axis=1)
     merged_levels = []

@@ -143,7 +143,7 @@ def plan_tiles(path, size, tolerances, *, band=1, method="adaptive", significanc
                     shape=(len(row_tiles), len(col_tiles)))
 
 
-def _roughness(task):
+def roughness(task):
     """How much a tile will take, guessed before it runs: the vertices its seams have at the finest level."""
     return sum(int((side > 0).sum()) for side in task.sides.values() if side is not None)
 
@@ -280,7 +280,7 @@ def write_tiled(path, output, tolerances, tile_size, *, band=1, workers=1, sched
 
     try:
         # Roughest first (by their seams' vertices): the last tiles to end are then small ones.
-        order = sorted(plan.tasks, key=lambda task: -_roughness(task))
+        order = sorted(plan.tasks, key=lambda task: -roughness(task))
         # The rows are bound on this machine: with a scheduler, by one process per core here, started
         # for the writer; without, by the processes that ran the tiles.
         with contextlib.nullcontext() if scheduler else shared_pool(workers):

@@ -63,3 +63,15 @@ def test_beside_pydelatin_and_pymartini(smoke):
     for plot in ("triangles_vs_tolerance.png", "sliver_distribution.png", "time_vs_size.png",
                  "side_by_side_defaults.png", "side_by_side_paper.png"):
         assert os.path.getsize(os.path.join(OUT, plot)) > 10_000, plot
+
+
+def test_the_tile_sizes_bench_prints_each_size_against_the_untiled_run():
+    sample = os.path.join(REPO, "resources", "mount_washington_srtm3.tif")  # 200 x 200 posts
+    done = subprocess.run([sys.executable, "-m", "bench.tile_sizes", "--dem", sample, "--sizes", "41,101"], cwd=REPO,
+                          capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    rows = re.findall(r"^\s*(\d+)\s+(\d+)\s+([\d.]+) \(\s*([\d.]+)\)\s+(\d+) \(([\d.]+)\)\s+(\d+) MB$", done.stdout,
+                      re.MULTILINE)
+    assert [(int(size), int(tiles)) for size, tiles, *_ in rows] == [(41, 25), (101, 4)], done.stdout
+    for _, _, seconds, _, _, triangles, peak in rows:
+        assert float(seconds) > 0 and abs(float(triangles) - 1) <= 0.03 and int(peak) > 50, done.stdout

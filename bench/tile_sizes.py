@@ -8,7 +8,6 @@ python3 -m bench.tile_sizes [--dem PATH] [--sizes 101,201,401,1201]
 import argparse
 import os
 import pickle
-import subprocess
 import sys
 import tempfile
 import time
@@ -16,15 +15,15 @@ import time
 from core import build_hierarchy, read_dem
 from core.tiles import plan_tiles, roughness, run_tile
 
+from .end_to_end import timed
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DEM = os.path.join(REPO, "..", "shared", "dem", "N44W072.hgt")
 TOLERANCES = (80, 40, 20, 10, 5)
 SIZES = (101, 201, 401, 1201)
 
 # A worker's peak: a fresh process that runs one tile, as a worker process does.
-_ONE_TILE = ("import pickle, sys\nfrom core.tiles import run_tile\n"
-             "run_tile(pickle.load(open(sys.argv[1], 'rb')))\n"
-             "print(next(int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmHWM')) / 1024)\n")
+_ONE_TILE = "import pickle, sys\nfrom core.tiles import run_tile\nrun_tile(pickle.load(open(sys.argv[1], 'rb')))\n"
 
 
 def worker_peak_mb(task):
@@ -32,9 +31,8 @@ def worker_peak_mb(task):
         pickle.dump(task, f)
         f.flush()
         env = dict(os.environ, GDAL_PAM_ENABLED="NO", PYTHONPATH=REPO)
-        out = subprocess.run([sys.executable, "-c", _ONE_TILE, f.name], cwd=REPO, capture_output=True, text=True,
-                             check=True, stdin=subprocess.DEVNULL, env=env)
-    return float(out.stdout.split()[-1])
+        _, mb = timed([sys.executable, "-c", _ONE_TILE, f.name], env)
+    return mb
 
 
 def measure(path=DEM, sizes=SIZES):

@@ -208,6 +208,9 @@ class _Writer:
             # The file is a temporary one, discarded on any failure: no journal needed.
             con.execute("PRAGMA journal_mode = OFF")
             con.execute("PRAGMA synchronous = OFF")
+            # CREATE INDEX's sorter may then sort in helper threads: the Borneo strip's five parent_id
+            # indexes took 10.3-12.1 s with them, 15.1-15.7 s without (measured on 2 cores).
+            con.execute("PRAGMA threads = 2")
             tables = self.layers + ["points"]
             marks = ", ".join("?" * len(tables))
             if not self.dem.crs_wkt:

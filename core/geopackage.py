@@ -26,8 +26,8 @@ import numpy as np
 from osgeo import gdal, ogr, osr
 
 from .errors import Cancelled, InputError
-from .gpkg_rows import (CHUNK, GEOMETRY_COLUMN, Bound, Copied, Loaded, PartJob, PointPart, create_part, level_rows,
-                        point_rows, triangle_boxes, widened, write_part)
+from .gpkg_rows import (CHUNK, GEOMETRY_COLUMN, PAGE_SIZE, Bound, Copied, Loaded, PartJob, PointPart, create_part,
+                        level_rows, point_rows, triangle_boxes, widened, write_part)
 from .hierarchy import LEVEL_ARRAYS, SPLIT_NAMES, Hierarchy, Level
 from .rtree import PackJob, PointBoxes, TileBoxes, bulk_rtree, fill, node_size, packed, rtree_box, write_packed
 from .safe_output import check_output_path, part_sibling, written_atomically
@@ -337,7 +337,15 @@ class _Writer:
     # -- OGR: file, layers, fields, SRS, empty spatial indexes, the small tables ---------
 
     def _create_schema(self):
-        ds = _ogr_call(ogr.GetDriverByName("GPKG").CreateDataSource, self.tmp)
+        # The page size is fixed when the file is made: GDAL applies this pragma before its first table.
+        # In this thread only (QGIS runs algorithms in threads), after the host's own pragmas if any.
+        before = gdal.GetThreadLocalConfigOption(_PRAGMA_OPTION, None)
+        gdal.SetThreadLocalConfigOption(_PRAGMA_OPTION, ",".join(filter(None, [_PAGE_PRAGMA,
+                                                                            gdal.GetConfigOption(_PRAGMA_OPTION)])))
+        try:
+            ds = _ogr_call(ogr.GetDriverByName("GPKG").CreateDataSource, self.tmp)
+        finally:
+            gdal.SetThreadLocalConfigOption(_PRAGMA_OPTION, before)
         try:
             self._fill_schema(ds)
         finally:
@@ -481,6 +489,11 @@ def _run_job(job, is_cancelled):
 _TILED_AHEAD = 16
 _PART_ROWS = 2 * CHUNK  # rows of an untiled level per worker's part: small parts share the work out evenly
 _INDEX_SHARE = 0.25  # building an R*tree in bulk costs about a quarter of inserting its rows (measured)
+# 64 KiB pages, SQLite's largest, in the GeoPackage and in the workers' part files: a sixteenth of
+# the page reads and writes per row. Copying a part's rows took 0.62 us a row, 0.97 with 4 KiB pages;
+# the Borneo strip's 2-worker writer 98.5-100.0 s, 113.3-117.4 s with 4 KiB pages (measured).
+_PAGE_PRAGMA = f"page_size={PAGE_SIZE}"
+_PRAGMA_OPTION = "OGR_SQLITE_PRAGMA"
 
 
 def _pieces(level):

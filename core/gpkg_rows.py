@@ -24,6 +24,7 @@ CHUNK = 50_000  # rows built at a time: bounds memory, and how often is_cancelle
 # 64 rows of at most 13 bound values stay under the 999 variables the oldest SQLite builds allow.
 ROWS_PER_INSERT = 64
 _PART_CHUNK = 10_000  # a writer's worker builds fewer rows at a time: it is one of several processes
+PAGE_SIZE = 65536  # bytes per SQLite page of the GeoPackage and of the part files (geopackage._PAGE_PRAGMA)
 GEOMETRY_COLUMN = "geom"
 
 # GeoPackage geometry blobs: 8-byte GP header (little endian, flags 0x01 = no envelope),
@@ -188,6 +189,7 @@ def write_part(job, is_cancelled):
     """In a worker: bind the job's rows into a new SQLite file at job.path, with their number and extent."""
     con = sqlite3.connect(job.path, isolation_level=None)
     try:
+        con.execute(f"PRAGMA page_size = {PAGE_SIZE}")  # before any table, which fixes it
         con.execute("PRAGMA journal_mode = OFF")  # a scratch file, removed on any failure
         con.execute("PRAGMA synchronous = OFF")
         con.execute(job.create)

@@ -589,6 +589,22 @@ def test_writes_the_same_when_the_host_turned_gdal_exceptions_on(make, tmp_path)
                 m.DontUseExceptions()
 
 
+def test_pages_of_64_kib_with_the_hosts_own_pragmas_and_its_options_left_as_they_were(make, tmp_path):
+    from osgeo import gdal
+    h = make.grid()
+    gdal.SetConfigOption("OGR_SQLITE_PRAGMA", "auto_vacuum=FULL")  # a pragma the file keeps, set by the host
+    try:
+        write_geopackage(tmp_path / "p.gpkg", h, make.dem(np.zeros(h.shape)))
+        assert gdal.GetConfigOption("OGR_SQLITE_PRAGMA") == "auto_vacuum=FULL"
+        assert gdal.GetThreadLocalConfigOption("OGR_SQLITE_PRAGMA", None) is None
+    finally:
+        gdal.SetConfigOption("OGR_SQLITE_PRAGMA", None)
+    path = str(tmp_path / "p.gpkg")
+    assert table(path, "PRAGMA page_size") == [(gpkg_rows.PAGE_SIZE,)]
+    assert table(path, "PRAGMA auto_vacuum") == [(1,)]
+    assert_same(read_geopackage(path), h)
+
+
 def test_each_level_gets_the_graduated_style_in_its_own_heights(tmp_path, make):
     import xml.etree.ElementTree as ET
 

@@ -1,9 +1,11 @@
 # SPDX-License-Identifier: GPL-2.0-or-later
 import sqlite3
 
+import numpy as np
 import pytest
 
-from core.gpkg_rows import ROWS_PER_INSERT, bind_rows
+from core.gpkg_rows import (PAGE_SIZE, ROWS_PER_INSERT, Loaded, PartJob, bind_rows, create_part, point_rows,
+                            write_part)
 
 COLUMNS = ("tri_id", "parent_id", "split", "tile")
 
@@ -35,3 +37,20 @@ def test_rows_bound_as_the_plain_inserts_would(n, tile):
 def test_a_column_of_other_than_n_values_is_refused():
     with pytest.raises(ValueError):
         bind_rows(table(), "t", COLUMNS, [[1, 2], [b"a", b"b"], [None], ["edge", "edge"], 0], 2)
+
+
+def test_a_part_file_has_the_geopackages_page_size_and_its_rows(tmp_path):
+    con = sqlite3.connect(":memory:")
+    con.execute('CREATE TABLE "points" (fid INTEGER PRIMARY KEY, geom BLOB, pt_id INTEGER, row INTEGER, '
+                'col INTEGER, level INTEGER, filled INTEGER, z REAL)')
+    n = 25
+    points = {"row": np.arange(n), "col": np.arange(n) % 5, "level": np.ones(n, np.int16),
+              "filled": np.zeros(n, bool), "z": np.linspace(0, 1, n)}
+    x, y = np.arange(n, dtype=float), -np.arange(n, dtype=float)
+    job = PartJob(point_rows, Loaded((points, x, y)), (0, 4326), ("pt_id", "row", "col", "level", "filled", "z"),
+                  create_part(con, "points"), str(tmp_path / "part.sqlite"))
+    write_part(job, lambda: False)
+    part = sqlite3.connect(job.path)
+    assert part.execute("PRAGMA page_size").fetchone() == (PAGE_SIZE,)
+    assert part.execute("SELECT count(*), min(fid), max(fid) FROM rows").fetchone() == (n, 1, n)
+    assert part.execute("SELECT * FROM extent").fetchone() == (n, 0.0, n - 1.0, 1.0 - n, 0.0)

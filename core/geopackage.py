@@ -338,9 +338,11 @@ class _Writer:
 
     def _create_schema(self):
         # The page size is fixed when the file is made: GDAL applies this pragma before its first table.
-        # In this thread only (QGIS runs algorithms in threads), after the host's own pragmas if any.
+        # In this thread only (QGIS runs algorithms in threads), before the host's own pragmas if any.
+        rows = int(self.offsets[-1]) + self.h.n_points
+        pages = f"page_size={PAGE_SIZE if rows >= _LARGE_PAGES_FROM else _SMALL_PAGE_SIZE}"
         before = gdal.GetThreadLocalConfigOption(_PRAGMA_OPTION, None)
-        gdal.SetThreadLocalConfigOption(_PRAGMA_OPTION, ",".join(filter(None, [_PAGE_PRAGMA,
+        gdal.SetThreadLocalConfigOption(_PRAGMA_OPTION, ",".join(filter(None, [pages,
                                                                             gdal.GetConfigOption(_PRAGMA_OPTION)])))
         try:
             ds = _ogr_call(ogr.GetDriverByName("GPKG").CreateDataSource, self.tmp)
@@ -489,10 +491,13 @@ def _run_job(job, is_cancelled):
 _TILED_AHEAD = 16
 _PART_ROWS = 2 * CHUNK  # rows of an untiled level per worker's part: small parts share the work out evenly
 _INDEX_SHARE = 0.25  # building an R*tree in bulk costs about a quarter of inserting its rows (measured)
-# 64 KiB pages, SQLite's largest, in the GeoPackage and in the workers' part files: a sixteenth of
-# the page reads and writes per row. Copying a part's rows took 0.62 us a row, 0.97 with 4 KiB pages;
-# the Borneo strip's 2-worker writer 98.5-100.0 s, 113.3-117.4 s with 4 KiB pages (measured).
-_PAGE_PRAGMA = f"page_size={PAGE_SIZE}"
+# A large GeoPackage has 64 KiB pages (gpkg_rows.PAGE_SIZE), as the workers' part files: a sixteenth
+# of the page reads and writes per row. Copying a part's rows took 0.62 us a row, 0.97 with 4 KiB pages;
+# the Borneo strip's 2-worker writer 98.5-100.0 s, 113.3-117.4 s with 4 KiB pages (measured). A small
+# one keeps SQLite's 4 KiB: each table and index takes a page at least (the shipped sample's file, at
+# 40/20 m: 1.95 MB, 3.87 MB with 64 KiB pages).
+_LARGE_PAGES_FROM = 1_000_000  # rows (triangles and points)
+_SMALL_PAGE_SIZE = 4096
 _PRAGMA_OPTION = "OGR_SQLITE_PRAGMA"
 
 

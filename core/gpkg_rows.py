@@ -24,7 +24,7 @@ CHUNK = 50_000  # rows built at a time: bounds memory, and how often is_cancelle
 # 64 rows of at most 13 bound values stay under the 999 variables the oldest SQLite builds allow.
 ROWS_PER_INSERT = 64
 _PART_CHUNK = 10_000  # a writer's worker builds fewer rows at a time: it is one of several processes
-PAGE_SIZE = 65536  # bytes per SQLite page of the GeoPackage and of the part files (geopackage._PAGE_PRAGMA)
+PAGE_SIZE = 65536  # bytes per SQLite page of the part files, and of a large GeoPackage (geopackage.py)
 GEOMETRY_COLUMN = "geom"
 
 # GeoPackage geometry blobs: 8-byte GP header (little endian, flags 0x01 = no envelope),

@@ -19,7 +19,7 @@ from .errors import Cancelled
 from .gpkg_rows import split_records, triangle_boxes
 
 JSON_PAIRS = 1 << 20
-NODES_PER_STATEMENT = 1 << 11  # 8 MB of 4 KiB nodes: a part of the tree at a time
+NODES_PER_STATEMENT = 1 << 11  # 2.5 MB of nodes (SQLite's hold 51 entries, 1228 bytes): a part of the tree at a time
 
 
 def rtree_box(boxes):

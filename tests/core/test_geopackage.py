@@ -589,9 +589,13 @@ def test_writes_the_same_when_the_host_turned_gdal_exceptions_on(make, tmp_path)
                 m.DontUseExceptions()
 
 
-def test_pages_of_64_kib_with_the_hosts_own_pragmas_and_its_options_left_as_they_were(make, tmp_path):
+@pytest.mark.parametrize("large", [False, True])
+def test_page_size_by_the_rows_with_the_hosts_own_pragmas_and_its_options_left_as_they_were(make, tmp_path,
+                                                                                           monkeypatch, large):
     from osgeo import gdal
     h = make.grid()
+    rows = h.levels[-1].n_triangles
+    monkeypatch.setattr(gp, "_LARGE_PAGES_FROM", rows if large else 10 ** 9)
     gdal.SetConfigOption("OGR_SQLITE_PRAGMA", "auto_vacuum=FULL")  # a pragma the file keeps, set by the host
     try:
         write_geopackage(tmp_path / "p.gpkg", h, make.dem(np.zeros(h.shape)))
@@ -600,7 +604,7 @@ def test_pages_of_64_kib_with_the_hosts_own_pragmas_and_its_options_left_as_they
     finally:
         gdal.SetConfigOption("OGR_SQLITE_PRAGMA", None)
     path = str(tmp_path / "p.gpkg")
-    assert table(path, "PRAGMA page_size") == [(gpkg_rows.PAGE_SIZE,)]
+    assert table(path, "PRAGMA page_size") == [(gpkg_rows.PAGE_SIZE if large else 4096,)]
     assert table(path, "PRAGMA auto_vacuum") == [(1,)]
     assert_same(read_geopackage(path), h)
 

@@ -342,8 +342,8 @@ class _Writer:
         rows = int(self.offsets[-1]) + self.h.n_points
         pages = f"page_size={PAGE_SIZE if rows >= _LARGE_PAGES_FROM else _SMALL_PAGE_SIZE}"
         before = gdal.GetThreadLocalConfigOption(_PRAGMA_OPTION, None)
-        gdal.SetThreadLocalConfigOption(_PRAGMA_OPTION, ",".join(filter(None, [pages,
-                                                                            gdal.GetConfigOption(_PRAGMA_OPTION)])))
+        pragmas = ",".join(filter(None, [pages, gdal.GetConfigOption(_PRAGMA_OPTION)]))
+        gdal.SetThreadLocalConfigOption(_PRAGMA_OPTION, pragmas)
         try:
             ds = _ogr_call(ogr.GetDriverByName("GPKG").CreateDataSource, self.tmp)
         finally:

@@ -590,8 +590,7 @@ def test_writes_the_same_when_the_host_turned_gdal_exceptions_on(make, tmp_path)
 
 
 @pytest.mark.parametrize("large", [False, True])
-def test_page_size_by_the_rows_with_the_hosts_own_pragmas_and_its_options_left_as_they_were(make, tmp_path,
-                                                                                           monkeypatch, large):
+def test_page_size_by_the_rows_and_the_hosts_own_pragmas_kept(make, tmp_path, monkeypatch, large):
     from osgeo import gdal
     h = make.grid()
     rows = h.levels[-1].n_triangles

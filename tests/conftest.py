@@ -8,3 +8,8 @@ settings.register_profile("ci", max_examples=300, derandomize=True, deadline=Non
 settings.register_profile("long", max_examples=5000, deadline=None, print_blob=True,
                           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 settings.load_profile("ci")
+
+
+def pytest_addoption(parser):
+    parser.addoption("--golden-print", action="store_true",
+                     help="print the golden digests of tests/core/test_golden.py as they come out")

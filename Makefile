@@ -12,7 +12,7 @@ SAMPLE_DEM := resources/mount_washington_srtm3.tif
 DEMO_TOLERANCES := 80,40,20,10
 
 DEB_PACKAGES := qgis python3-qgis qgis-providers python3-gdal gdal-bin python3-numpy python3-shapely python3-dask python3-distributed \
-	python3-pyproj python3-fiona python3-pytest python3-hypothesis python3-matplotlib python3-venv python3-flake8
+	python3-pyproj python3-fiona python3-pytest python3-hypothesis python3-matplotlib python3-venv python3-flake8 python3-pep8-naming
 SUDO := $(if $(filter 0,$(shell id -u)),,sudo)
 
 # Headless QGIS: no display, a throwaway profile so runs never touch the user's settings, and no

@@ -3,7 +3,6 @@
 from qgis.core import (
     QgsCoordinateReferenceSystem,
     QgsProcessingContext,
-    QgsProcessingException,
     QgsProcessingLayerPostProcessorInterface,
     QgsProcessingParameterBoolean,
     QgsProcessingParameterCrs,
@@ -14,8 +13,8 @@ from qgis.core import (
 from pathlib import Path
 
 
-from .core import InputError, OutputError
-from .core.export import FORMATS, level_mesh, utm_zone, write_mesh
+from .algorithm import core_errors
+from .core.tools.export import FORMATS, level_mesh, utm_zone, write_mesh
 from .hierarchy_parameters import HierarchyAlgorithm, hierarchy_parameter, level_of, level_parameter, opened
 from .layer_styling import kept_alive
 
@@ -40,19 +39,6 @@ class ExportMesh(HierarchyAlgorithm):
     def shortDescription(self):  # noqa: N802 - QGIS API
         return self.tr("Writes one level of a hierarchy as a mesh: 2DM for QGIS mesh layers and the 3D view, "
                        "OBJ or PLY for 3D tools.")
-
-    def shortHelpString(self):  # noqa: N802 - QGIS API
-        return self.tr(
-            "<p>Writes the <b>Level</b> (empty: the finest) of a hierarchy as a triangle mesh whose vertices "
-            "carry their heights.</p><ul>"
-            "<li><b>Format</b>: 2DM, the QGIS/MDAL mesh format (opens as a mesh layer with the heights as "
-            "its bed elevation: contours, 3D view, mesh tools); Wavefront OBJ (3D tools, game engines); PLY "
-            "(binary).</li>"
-            "<li><b>Target CRS</b>: the vertices are reprojected to it (empty: the hierarchy's own). QGIS's "
-            "3D view needs a projected CRS, and SRTM and DTED tiles are geographic: choose the tile's UTM "
-            "zone, e.g. EPSG:32619 for 72° to 66° W north of the equator (the log suggests it).</li>"
-            "<li><b>Open the mesh</b>: a 2DM output is added to the project as a mesh layer, with a 3D "
-            "renderer.</li></ul>")
 
     def initAlgorithm(self, config=None):  # noqa: N802 - QGIS API
         self.addParameter(hierarchy_parameter(self.tr))
@@ -80,12 +66,10 @@ class ExportMesh(HierarchyAlgorithm):
         if zone and not target.isValid():
             feedback.pushWarning(self.tr("The hierarchy is geographic: QGIS's 3D view needs a projected CRS, "
                                          "e.g. its UTM zone EPSG:{} as TARGET_CRS").format(zone))
-        try:
+        with core_errors(self.tr):
             vertices, faces = level_mesh(stored, level, target.toWkt() if target.isValid() else None)
             feedback.setProgress(30)
             write_mesh(output, vertices, faces, fmt, name=f"aht level {level}")
-        except (InputError, OutputError) as error:
-            raise QgsProcessingException(str(error)) from None
         feedback.pushInfo(self.tr("Level {}: {:,} vertices, {:,} triangles, written as {}").format(
             level, len(vertices), len(faces), fmt.upper()))
         if self.parameterAsBool(parameters, self.LOAD_MESH, context):

@@ -17,9 +17,9 @@ from qgis.core import (
 
 from .compat import (DOUBLE, FIELD_DOUBLE, FIELD_INT, FIELD_LONG, NUMERIC_FIELD, POLYGON_GEOMETRY, POLYGON_SOURCE,
                      POLYGON_Z)
-from .core import Cancelled, InputError
-from .core.extract import extract_tin
-from .core.gpkg_rows import triangle_wkb
+from .algorithm import core_errors
+from .core.tools.extract import extract_tin
+from .core.geopackage.parts import triangle_wkb
 from .hierarchy_parameters import (HierarchyAlgorithm, crs_of, hierarchy_parameter, level_of, level_parameter, opened,
                                    to_hierarchy_crs)
 
@@ -43,20 +43,6 @@ class ExtractTin(HierarchyAlgorithm):
     def shortDescription(self):  # noqa: N802 - QGIS API
         return self.tr("One level of an aht hierarchy, or a crack-free TIN that is finer inside chosen areas.")
 
-    def shortHelpString(self):  # noqa: N802 - QGIS API
-        return self.tr(
-            "<p>Takes a TIN out of a hierarchy written by <i>Adaptive hierarchical TIN from DEM</i>.</p>"
-            "<ul><li><b>Level</b>: a level number returns that level as it is (empty: the finest). "
-            "<b>0</b> builds a mixed-resolution TIN: inside each polygon of <b>Areas</b> the coarsest level "
-            "whose tolerance is at or below the polygon's <b>Tolerance field</b> (where polygons overlap, the "
-            "smallest tolerance wins); elsewhere the level of <b>Outside tolerance</b> (by default the "
-            "coarsest level's).</li>"
-            "<li>The result is crack-free: it covers the DEM's valid area with no gap, no overlap and no "
-            "T-junction where levels meet. A triangle next to a finer area is replaced by its children "
-            "wherever the edge they share was split or bent at the finer level, so every valid post is "
-            "within the tolerance of the area it falls in.</li>"
-            "<li><b>Output</b>: Polygon Z triangles with tri_id (the hierarchy's), level and max_error.</li></ul>")
-
     def initAlgorithm(self, config=None):  # noqa: N802 - QGIS API
         self.addParameter(hierarchy_parameter(self.tr))
         self.addParameter(level_parameter(self.tr, by_area=True))
@@ -79,13 +65,9 @@ class ExtractTin(HierarchyAlgorithm):
             areas = self.areas(parameters, context, stored, feedback)
             if parameters.get(self.OUTSIDE_TOLERANCE) not in (None, ""):
                 outside = self.parameterAsDouble(parameters, self.OUTSIDE_TOLERANCE, context)
-        try:
+        with core_errors(self.tr):
             tin = extract_tin(stored, level=level or None, areas=areas, outside=outside,
                               is_cancelled=feedback.isCanceled)
-        except InputError as error:
-            raise QgsProcessingException(str(error)) from None
-        except Cancelled:
-            raise QgsProcessingException(self.tr("Cancelled: nothing was written.")) from None
 
         fields = QgsFields()
         for name, kind in (("tri_id", FIELD_LONG), ("level", FIELD_INT), ("max_error", FIELD_DOUBLE)):

@@ -1,41 +1,26 @@
 # SPDX-License-Identifier: GPL-2.0-or-later
 """What the algorithms that use a hierarchy share: its file, its level, its CRS."""
-from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingAlgorithm, QgsProcessingException,
-                       QgsProcessingParameterFile, QgsProcessingParameterNumber)
-from qgis.PyQt.QtCore import QCoreApplication, QUrl
-from qgis.PyQt.QtGui import QIcon
+from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingException, QgsProcessingParameterFile,
+                       QgsProcessingParameterNumber)
 
+from .algorithm import AhtAlgorithm, core_errors
 from .compat import INTEGER
-from .core import InputError
-from .core.stored import open_hierarchy
-from .resource_paths import HELP, ICON
+from .core.tools.stored import open_hierarchy
 
 HIERARCHY = "HIERARCHY"
 LEVEL = "LEVEL"
 
 
-class HierarchyAlgorithm(QgsProcessingAlgorithm):
-    """The toolbox group, icon and help page of the algorithms that take a hierarchy."""
+class HierarchyAlgorithm(AhtAlgorithm):
+    """The toolbox group of the algorithms that take a hierarchy."""
     HIERARCHY = HIERARCHY
     LEVEL = LEVEL
-
-    def tr(self, text):
-        return QCoreApplication.translate(type(self).__name__, text)
-
-    def createInstance(self):  # noqa: N802 - QGIS API
-        return type(self)()
 
     def group(self):
         return self.tr("Using a hierarchy")
 
     def groupId(self):  # noqa: N802 - QGIS API
         return "hierarchy"
-
-    def icon(self):
-        return QIcon(str(ICON))
-
-    def helpUrl(self):  # noqa: N802 - QGIS API
-        return QUrl.fromLocalFile(str(HELP)).toString() if HELP.is_file() else ""
 
 
 def hierarchy_parameter(tr):
@@ -51,10 +36,8 @@ def level_parameter(tr, by_area=False):
 def opened(algorithm, parameters, context):
     """The hierarchy of HIERARCHY, or QgsProcessingException saying why the file is not one."""
     path = algorithm.parameterAsFile(parameters, HIERARCHY, context)
-    try:
+    with core_errors(algorithm.tr, HIERARCHY):
         return open_hierarchy(path)
-    except InputError as error:
-        raise QgsProcessingException(f"HIERARCHY: {error}") from None
 
 
 def level_of(algorithm, parameters, context, stored, by_area=False):
@@ -64,10 +47,8 @@ def level_of(algorithm, parameters, context, stored, by_area=False):
     level = algorithm.parameterAsInt(parameters, LEVEL, context)
     if by_area and level == 0:
         return 0
-    try:
+    with core_errors(algorithm.tr):
         return stored.check_level(level, "LEVEL")
-    except InputError as error:
-        raise QgsProcessingException(str(error)) from None
 
 
 def crs_of(stored):

@@ -13,7 +13,7 @@ from qgis.core import (
 )
 
 from .compat import FIELD_DOUBLE, FIELD_LONG, POINT_SOURCE
-from .core.locate import locate
+from .core.tools.locate import locate
 from .hierarchy_parameters import (HierarchyAlgorithm, hierarchy_parameter, level_of, level_parameter, opened,
                                    to_hierarchy_crs)
 
@@ -33,16 +33,6 @@ class SampleHeights(HierarchyAlgorithm):
 
     def shortDescription(self):  # noqa: N802 - QGIS API
         return self.tr("Adds to each point the height of a hierarchy's level under it.")
-
-    def shortHelpString(self):  # noqa: N802 - QGIS API
-        return self.tr(
-            "<p>Copies the points of <b>Input</b> (any CRS: they are reprojected to the hierarchy's) with two "
-            "fields more: <b>z_tin</b>, the height of the level's TIN under the point (linear in the triangle "
-            "that holds it), and <b>tri_id</b>, that triangle. Points outside the TIN get NULL; the log "
-            "counts them. Fields of the input named z_tin or tri_id are replaced.</p>"
-            "<p>Each point is found by descending the tree, from level 1 down to the "
-            "<b>Level</b> asked for (empty: the finest), among the children of the triangle that holds it "
-            "one level up: the paper's fast spatial search.</p>")
 
     def initAlgorithm(self, config=None):  # noqa: N802 - QGIS API
         self.addParameter(hierarchy_parameter(self.tr))

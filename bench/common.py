@@ -10,9 +10,9 @@ import types
 import numpy as np
 
 from core import read_dem
-from core.inputs import filled_heights
-from core.geometry import sliver
-from core.raster_stats import Grid, orient, rasterise
+from core.dem import filled_heights
+from core.engine.geometry import orient, sliver
+from core.engine.raster_stats import Grid, rasterise
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # $AHT_DEM_DIR, else shared/dem beside the repository, else the workplace's own copy.

@@ -11,7 +11,7 @@ import numpy as np  # noqa: E402
 from matplotlib.colors import LightSource  # noqa: E402
 
 from core import build_hierarchy, read_dem  # noqa: E402
-from core.geometry import sliver  # noqa: E402
+from core.engine.geometry import sliver  # noqa: E402
 
 from .anchors import delatin_mesh, martini_mesh  # noqa: E402
 from .common import OPTIONS, filled  # noqa: E402

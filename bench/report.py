@@ -390,8 +390,8 @@ class Document:
         self.add("## Heights at points: the paper's fast spatial search", "",
                  f"{s['dem']} ({s['shape'][0]} x {s['shape'][1]} posts), levels "
                  f"{', '.join(map(str, s['tolerances']))} m, {fmt(s['points'])} random points over the tile, the same "
-                 "points for every method. `core.locate` (`aht:sampleheights`) finds each point in level 1 through "
-                 "a bucket grid, then among the children of the triangle holding it, level after level, and "
+                 "points for every method. `core.tools.locate` (`aht:sampleheights`) finds each point in level 1 "
+                 "through a bucket grid, then among the children of the triangle holding it, level after level, and "
                  f"walks the neighbour links where a child lies outside its parent. Medians of {s['repeat']} runs; "
                  "the flat search and GDAL are timed once.", "",
                  "| method | seconds | points per second | triangles examined per point |", "|---|---|---|---|")

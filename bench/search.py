@@ -11,8 +11,8 @@ import numpy as np
 from osgeo import gdal
 
 from core import build_hierarchy, read_dem
-from core.locate import heights_in, locate
-from core.raster_stats import orient
+from core.tools.locate import heights_in, locate
+from core.engine.geometry import orient
 
 from .common import median_time
 

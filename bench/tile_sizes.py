@@ -13,7 +13,7 @@ import tempfile
 import time
 
 from core import build_hierarchy, read_dem
-from core.tiles import plan_tiles, roughness, run_tile
+from core.tiling.tiles import plan_tiles, roughness, run_tile
 
 from .end_to_end import timed
 
@@ -23,7 +23,8 @@ TOLERANCES = (80, 40, 20, 10, 5)
 SIZES = (101, 201, 401, 1201)
 
 # A worker's peak: a fresh process that runs one tile, as a worker process does.
-_ONE_TILE = "import pickle, sys\nfrom core.tiles import run_tile\nrun_tile(pickle.load(open(sys.argv[1], 'rb')))\n"
+_ONE_TILE = ("import pickle, sys\nfrom core.tiling.tiles import run_tile\n"
+             "run_tile(pickle.load(open(sys.argv[1], 'rb')))\n")
 
 
 def worker_peak_mb(task):

@@ -1,105 +1,36 @@
 # SPDX-License-Identifier: GPL-2.0-or-later
 """Command line: python3 -m core DEM OUT.gpkg --tolerances 80,40,20,10
 
-and the uses of a hierarchy: python3 -m core extract | sample | export HIERARCHY ... (commands.py)"""
+and the uses of a hierarchy: python3 -m core extract | sample | export HIERARCHY ... (tools/commands.py)"""
 import argparse
 import signal
 import sys
 import time
 
-from .commands import COMMANDS, run
-from .dem import read_dem
 from .errors import Cancelled, InputError
-from .geopackage import check_output_path, write_geopackage
-from .inputs import parse_caps, parse_tolerances
-from .tiles import write_tiled
-from .triangulate import build_hierarchy
-from .workers import check_workers
+from .options import PAPER, Options, option_fields
+from .pipeline import run
+from .tools.commands import COMMANDS, run as run_command
 
 
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv and argv[0] in COMMANDS:
         return _command(argv)
-    parser = argparse.ArgumentParser(
-        prog="python3 -m core",
-        description="Triangulate a DEM into a hierarchy of TINs, one level per tolerance, "
-                    "written as one GeoPackage (Scarlatos & Pavlidis).",
-        epilog="Using a hierarchy: python3 -m core extract|sample|export --help")
-    parser.add_argument("dem", help="a raster GDAL reads: GeoTIFF, DTED, SRTM .hgt, USGS .dem, ASCII grid, VRT...")
-    parser.add_argument("output", help="the GeoPackage to write (.gpkg); an existing file is replaced")
-    parser.add_argument("--tolerances", required=True,
-                        help="decreasing heights, one per level, coarsest first, e.g. 80,40,20,10")
-    parser.add_argument("--band", type=int, default=1, help="raster band (default 1)")
-    parser.add_argument("--method", choices=("adaptive", "defloriani"), default="adaptive")
-    parser.add_argument("--significance", choices=("tolerance", "percent"), default="tolerance",
-                        help="a point is significant above the tolerance, or above --percent of its "
-                             "triangle's largest error")
-    parser.add_argument("--percent", type=float, default=75.0, help="for --significance percent (default 75)")
-    parser.add_argument("--centre", choices=("edge", "usual"), default="edge",
-                        help="a centre joins an edge split only if at least as significant as the edge "
-                             "point (edge), or by the usual rule (usual)")
-    parser.add_argument("--max-triangles", default="0",
-                        help="cap on the triangles of a level: one number for all, or one per level "
-                             "(e.g. 300,1000,3000); 0: no cap (default)")
-    parser.add_argument("--start", choices=("grid", "rectangle"), default="grid",
-                        help="start from a grid of cells (default) or from the rectangle split in two (the paper)")
-    parser.add_argument("--cell", type=int, default=0,
-                        help="grid cell size in posts (default 0: chosen from the DEM)")
-    parser.add_argument("--no-flips", dest="flips", action="store_false",
-                        help="no edge flips inside parents")
-    parser.add_argument("--no-guard", dest="guard", action="store_false",
-                        help="do not cut thin triangles at their longest edge")
-    parser.add_argument("--no-worst-first", dest="worst_first", action="store_false",
-                        help="split every failing triangle in each pass, not only the worst around them")
-    parser.add_argument("--paper", action="store_true",
-                        help="the paper's algorithm exactly: --start rectangle --no-flips --no-guard --no-worst-first")
-    parser.add_argument("--tile-size", type=int, default=0,
-                        help="cut the DEM into tiles of this many posts a side, sharing their borders, and "
-                             "triangulate them apart (default 0: one piece); for DEMs too large for memory")
-    parser.add_argument("--workers", type=int, default=1,
-                        help="processes at work at once (default 1; 0: one per core): with --tile-size, "
-                             "triangulating tiles, then binding the GeoPackage's rows; without, binding the rows")
-    parser.add_argument("--scheduler", default="",
-                        help="with --tile-size: run the tiles on the dask.distributed scheduler at this address "
-                             "(e.g. tcp://host:8786); every worker must open the DEM at the same path or URL")
-    parser.add_argument("-q", "--quiet", action="store_true", help="no progress indicator")
-    args = parser.parse_args(argv)
-    if args.paper:
-        args.start, args.flips, args.guard, args.worst_first = "rectangle", False, False, False
+    args = parser().parse_args(argv)
 
     cancel = _CtrlC()
     show = _Progress(enabled=not args.quiet and sys.stderr.isatty())
+    stages = {"read": "reading the DEM", "level": "triangulating", "tiles": "triangulating tiles",
+              "write": "writing"}
     try:
-        tolerances = parse_tolerances(args.tolerances)
-        check_output_path(args.output, inputs=[args.dem])
-        check_workers(args.workers)
-        if args.scheduler and not args.tile_size:
-            raise InputError("--scheduler shares out tiles: expected --tile-size too")
-        if args.tile_size:
-            with cancel:
-                h, warnings = write_tiled(
-                    args.dem, args.output, tolerances, args.tile_size, band=args.band, workers=args.workers,
-                    scheduler=args.scheduler or None, method=args.method, significance=args.significance,
-                    percent=args.percent, centre=args.centre, max_triangles=args.max_triangles, start=args.start,
-                    cell=args.cell, flips=args.flips, guard=args.guard, worst_first=args.worst_first,
-                    progress=show.phase("triangulating tiles", 0.0, 1.0), is_cancelled=cancel, log=show.log)
-            show.done()
-            for warning in warnings:
-                print(f"warning: {warning}", file=sys.stderr)
-            return _report(h, args)
-        dem = read_dem(args.dem, band=args.band)
-        for warning in dem.warnings:
-            print(f"warning: {warning}", file=sys.stderr)
+        options = Options(**{**{f.name: getattr(args, f.name) for f in option_fields() if hasattr(args, f.name)},
+                             **(PAPER if args.paper else {})})
         with cancel:
-            h = build_hierarchy(dem.z, dem.valid, dem.spacing, tolerances, method=args.method,
-                                significance=args.significance, percent=args.percent, centre=args.centre,
-                                max_triangles=args.max_triangles, start=args.start, cell=args.cell,
-                                flips=args.flips, guard=args.guard, worst_first=args.worst_first,
-                                progress=show.phase("triangulating", 0.0, 0.8),
-                                is_cancelled=cancel)
-            write_geopackage(args.output, h, dem, progress=show.phase("writing", 0.8, 1.0), is_cancelled=cancel,
-                             log=show.log, workers=args.workers)
+            made = run(args.dem, args.output, args.tolerances, options, band=args.band, tile_size=args.tile_size,
+                       workers=args.workers, scheduler=args.scheduler or None, progress=show.progress,
+                       is_cancelled=cancel, log=show.log, on_stage=lambda stage, **_: show.stage(stages[stage]),
+                       on_warning=lambda message: show.log(f"warning: {message}"))
         show.done()
     except InputError as e:
         show.done()
@@ -118,23 +49,63 @@ def main(argv=None):
         print(f"error: unexpected {type(e).__name__}: {e} (a bug in aht: please report it with the command line)",
               file=sys.stderr)
         return 1
-    return _report(h, args)
+    return _report(made.hierarchy, options, args.output)
 
 
-def _report(h, args):
-    caps = parse_caps(args.max_triangles, len(h.levels))
+def parser():
+    """The command line's arguments; the engine's options come from options.Options."""
+    parser = argparse.ArgumentParser(
+        prog="python3 -m core",
+        description="Triangulate a DEM into a hierarchy of TINs, one level per tolerance, "
+                    "written as one GeoPackage (Scarlatos & Pavlidis).",
+        epilog="Using a hierarchy: python3 -m core extract|sample|export --help")
+    parser.add_argument("dem", help="a raster GDAL reads: GeoTIFF, DTED, SRTM .hgt, USGS .dem, ASCII grid, VRT...")
+    parser.add_argument("output", help="the GeoPackage to write (.gpkg); an existing file is replaced")
+    parser.add_argument("--tolerances", required=True,
+                        help="decreasing heights, one per level, coarsest first, e.g. 80,40,20,10")
+    parser.add_argument("--band", type=int, default=1, help="raster band (default 1)")
+    add_option_flags(parser)
+    parser.add_argument("--paper", action="store_true",
+                        help="the paper's algorithm exactly: --start rectangle --no-flips --no-guard --no-worst-first")
+    parser.add_argument("--tile-size", type=int, default=0,
+                        help="cut the DEM into tiles of this many posts a side, sharing their borders, and "
+                             "triangulate them apart (default 0: one piece); for DEMs too large for memory")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="processes at work at once (default 1; 0: one per core): with --tile-size, "
+                             "triangulating tiles, then binding the GeoPackage's rows; without, binding the rows")
+    parser.add_argument("--scheduler", default="",
+                        help="with --tile-size: run the tiles on the dask.distributed scheduler at this address "
+                             "(e.g. tcp://host:8786); every worker must open the DEM at the same path or URL")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress indicator")
+    return parser
+
+
+def add_option_flags(parser):
+    """The engine's options (options.Options) as flags; only those given reach Options."""
+    for f in option_fields():
+        m = f.metadata
+        if f.type is bool:  # on by default: the flag turns it off
+            parser.add_argument(m["cli"], dest=f.name, action="store_false", default=argparse.SUPPRESS,
+                                help=m["help"])
+        else:
+            parser.add_argument(m["cli"], dest=f.name, choices=m["choices"] or None, default=argparse.SUPPRESS,
+                                type={int: int, float: float}.get(f.type, str), help=m["help"])
+
+
+def _report(h, options, output):
+    caps = options.caps(len(h.levels))
     for k, level in enumerate(h.levels, 1):
         print(f"level {k}: tolerance {level.tolerance:g}, {level.n_triangles} triangles, "
               f"{level.n_points} points, error reached {level.error:.6g}, rmse {level.rmse:.4g}"
               + ("" if level.met else f"; capped at {caps[k - 1]} triangles: the tolerance {level.tolerance:g} "
                                       f"is missed by {level.error - level.tolerance:.4g}"))
-    print(f"wrote {args.output}")
+    print(f"wrote {output}")
     return 0
 
 
 def _command(argv):
     try:
-        lines = run(argv)
+        lines = run_command(argv)
     except InputError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -179,18 +150,18 @@ class _CtrlC:
 
 class _Progress:
     def __init__(self, enabled):
-        self.enabled, self.shown, self.start = enabled, "", time.monotonic()
+        self.enabled, self.shown, self.start, self.label = enabled, "", time.monotonic(), ""
 
-    def phase(self, label, begin, end):
-        def progress(fraction):
-            if self.enabled:
-                percent = 100 * (begin + (end - begin) * fraction)
-                text = f"\r{label} {percent:5.1f}%  {time.monotonic() - self.start:6.1f} s"
-                if text != self.shown:
-                    sys.stderr.write(text)
-                    sys.stderr.flush()
-                    self.shown = text
-        return progress
+    def stage(self, label):
+        self.label = label
+
+    def progress(self, fraction):
+        if self.enabled:
+            text = f"\r{self.label} {100 * fraction:5.1f}%  {time.monotonic() - self.start:6.1f} s"
+            if text != self.shown:
+                sys.stderr.write(text)
+                sys.stderr.flush()
+                self.shown = text
 
     def log(self, message):
         self.done()

@@ -14,7 +14,7 @@ import numpy as np
 from osgeo import gdal, osr
 
 from .errors import InputError
-from .inputs import check_heights, check_memory, check_spacing
+from .engine.inputs import check_heights, check_memory, check_spacing
 
 _FEET = {"ft", "foot", "feet", "us-ft", "us survey foot", "ftus"}
 
@@ -269,3 +269,16 @@ def _looks_like_degrees(gt, rows, cols):
         return ("; its coordinates look like degrees: if they are, assign a CRS "
                 "(gdal_translate -a_srs EPSG:4326 IN OUT.tif) so that post spacing is measured in metres")
     return ""
+
+
+def filled_heights(grid, posts):
+    """Heights for vertices on nodata posts, interpolated from valid posts by GDAL."""
+    rows, cols = grid.rows, grid.cols
+    ds = gdal.GetDriverByName("MEM").Create("", cols, rows, 2, gdal.GDT_Float64)
+    band, mask = ds.GetRasterBand(1), ds.GetRasterBand(2)
+    band.WriteArray(np.where(grid.valid, grid.z, 0.0).reshape(rows, cols))
+    mask.WriteArray(grid.valid.reshape(rows, cols).astype(np.float64))
+    # Reach every post: a domain corner may sit far inside a void.
+    gdal.FillNodata(band, mask, max(rows, cols) * 2, 0)
+    filled = band.ReadAsArray().ravel()
+    return filled[posts]

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-2.0-or-later
-"""The result of a triangulation: plain numpy arrays, nothing else.
+"""The result of a triangulation: plain numpy arrays, their consistency check and the tree's child lists.
 
 Coordinates are grid indices: a point is the DEM post at (row, col), row 0 at
 the top of the raster. Triangles are counter-clockwise on the map (x = col
@@ -9,6 +9,8 @@ writer adds 1 where its schema is 1-based.
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from .errors import InputError
 
 # Codes of Level.split: the pattern of the paper's Figure 2 that created a
 # triangle ("initial" for the triangles the run started from, "flipped" for one made by
@@ -43,6 +45,11 @@ class Level:
         return len(self.triangles)
 
     @property
+    def is_merged(self):
+        """False: the arrays are here (a tiled run's merge.MergedLevel has them tile by tile)."""
+        return False
+
+    @property
     def mean_sliver(self):
         return float(self.sliver.mean()) if len(self.sliver) else 0.0
 
@@ -68,6 +75,11 @@ class Hierarchy:
         return len(self.point_row)
 
     @property
+    def is_merged(self):
+        """False: the levels are Level (a tiled run's merge.MergedHierarchy has MergedLevel)."""
+        return False
+
+    @property
     def total_triangles(self):
         """Triangles stored in the hierarchy: every level counted (the paper's Table 3)."""
         return sum(level.n_triangles for level in self.levels)
@@ -80,3 +92,54 @@ class Hierarchy:
         children = sum(level.n_triangles for level in self.levels[1:])
         parents = sum(level.n_triangles for level in self.levels[:-1])
         return children / parents
+
+
+def check_hierarchy(h, dem):
+    """Raise InputError unless the Hierarchy h is whole and consistent, and built on a grid of the
+    shape of `dem` (what the GeoPackage writer stores must be read back as it was)."""
+    if tuple(h.shape) != tuple(dem.shape):
+        raise InputError(f"the hierarchy is for a {h.shape[0]} x {h.shape[1]} grid, "
+                         f"the DEM is {dem.shape[0]} x {dem.shape[1]}: expected the DEM it was built on")
+    if not h.levels:
+        raise InputError("the hierarchy has no level: expected at least one")
+    m = h.n_points
+    for name in ("point_col", "point_z", "point_level", "point_filled"):
+        if len(getattr(h, name)) != m:
+            raise InputError(f"Hierarchy.{name}: expected {m} values (one per point), got {len(getattr(h, name))}")
+    rows, cols = h.shape
+    if m and (h.point_row.min() < 0 or h.point_row.max() >= rows or h.point_col.min() < 0
+              or h.point_col.max() >= cols):
+        raise InputError(f"Hierarchy points: expected rows 0..{rows - 1} and columns 0..{cols - 1}")
+    above = 0
+    for k, level in enumerate(h.levels, 1):
+        n = level.n_triangles
+        t = np.asarray(level.triangles)
+        if t.ndim != 2 or t.shape[1] != 3:
+            raise InputError(f"level {k}: expected (n, 3) triangles, got shape {t.shape}")
+        if not 0 < level.n_points <= m:
+            raise InputError(f"level {k}: expected n_points in 1..{m}, got {level.n_points}")
+        if n and (t.min() < 0 or t.max() >= level.n_points):
+            raise InputError(f"level {k}: expected vertex indices in 0..{level.n_points - 1}, "
+                             f"got {t.min()}..{t.max()}")
+        for name, shape in (("parent", (n,)), ("neighbours", (n, 3)), ("max_error", (n,)),
+                            ("split", (n,)), ("sliver", (n,))):
+            got = np.shape(getattr(level, name))
+            if got != shape:
+                raise InputError(f"level {k}: expected {name} of shape {shape}, got {got}")
+        if n and (level.neighbours.min() < -1 or level.neighbours.max() >= n):
+            raise InputError(f"level {k}: expected neighbours in -1..{n - 1}")
+        if n and k > 1 and (level.parent.min() < 0 or level.parent.max() >= above):
+            raise InputError(f"level {k}: expected parents in 0..{above - 1}, "
+                             f"got {level.parent.min()}..{level.parent.max()}")
+        if n and (level.split.min() < 0 or level.split.max() >= len(SPLIT_NAMES)):
+            raise InputError(f"level {k}: expected split codes in 0..{len(SPLIT_NAMES) - 1}")
+        above = n
+
+
+def children_of(parent, n_parents):
+    """A level's triangles grouped by their parent, as CSR: (starts, order), the children of triangle p
+    of the level above being order[starts[p]:starts[p + 1]], in their order within the level.
+
+    parent: the level's Level.parent (indices in the level above); n_parents: that level's triangles."""
+    order = np.argsort(parent, kind="stable")
+    return np.searchsorted(parent[order], np.arange(n_parents + 1)), order

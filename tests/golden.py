@@ -1,11 +1,44 @@
 # SPDX-License-Identifier: GPL-2.0-or-later
-"""Golden digests of GeoPackage content: every table's rows but the write time.
+"""Golden digests of GeoPackage content: every table's rows but the write times, recorded before
+the core was reorganised (issue 29); tests/core/test_golden.py runs the cases through the command
+line, tests/plugin/test_golden_plugin.py some of them through qgis_process.
 
-`/usr/bin/python3 tests/golden.py` prints the digest of each case in GOLDEN_CASES; the test
-(tests/core/test_golden.py) compares them with the ones recorded there."""
+`/usr/bin/python3 tests/golden.py FILE.gpkg...` prints the digests of files."""
 import hashlib
 import sqlite3
 import sys
+
+# name -> (file, srcWin or None, command-line options)
+GOLDEN_CASES = {
+    "default_alps_voids": ("N47E011.hgt", (420, 300, 300, 260), []),
+    "paper_alps_voids": ("N47E011.hgt", (420, 300, 300, 260), ["--paper"]),
+    "defloriani_alps": ("N47E011.hgt", (420, 300, 300, 260), ["--method", "defloriani"]),
+    "percent_usual_capped": ("N45E006.hgt", (300, 300, 240, 200),
+                             ["--significance", "percent", "--percent", "60", "--centre", "usual",
+                              "--max-triangles", "600,1500,3000,0"]),
+    "rectangle_noflips": ("S17W069.hgt", (200, 360, 200, 200), ["--start", "rectangle", "--no-flips"]),
+    "helens_cell12": ("SainteHelens.dem", None, ["--cell", "12"]),
+    "default_N44W072": ("N44W072.hgt", None, []),
+    "tiled_alps": ("N47E011.hgt", (420, 300, 300, 260), ["--tile-size", "101"]),
+    "tiled_alps_2_workers": ("N47E011.hgt", (420, 300, 300, 260), ["--tile-size", "101", "--workers", "2"]),
+    "tiled_paper_helens": ("SainteHelens.dem", None, ["--tile-size", "64", "--paper"]),
+    "untiled_2_workers": ("N47E011.hgt", (420, 300, 300, 260), ["--workers", "2"]),
+}
+
+GOLDEN = {
+    "default_N44W072": "1e6e48e1e2ffd191",
+    "default_alps_voids": "5da7725cc0c378f7",
+    "defloriani_alps": "51f2d7d6e4eed6f0",
+    "helens_cell12": "22dbd4e3886a3669",
+    "paper_alps_voids": "d5daa139f2f34762",
+    "percent_usual_capped": "02b274b49e2894e6",
+    "rectangle_noflips": "6af3985627bbb0cc",
+    "tiled_alps": "ccbc4f6a1ed660fa",
+    "tiled_alps_2_workers": "ccbc4f6a1ed660fa",
+    "tiled_paper_helens": "ba7ab8ab8051fa98",
+    "untiled_2_workers": "5da7725cc0c378f7",
+}
+
 
 # Columns that hold when the file was written, not what it holds.
 _TIME_COLUMNS = {"last_change", "update_time", "update_date", "created"}

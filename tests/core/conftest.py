@@ -114,7 +114,7 @@ CROP_TOLERANCES = (80, 40, 20, 10)
 def stored(tmp_path_factory):
     """stored(name) -> (Dem of a crop of a real DEM, Stored of its hierarchy read back from a GeoPackage)."""
     from core import build_hierarchy, read_dem, write_geopackage
-    from core.stored import open_hierarchy
+    from core.tools.stored import open_hierarchy
 
     folder = tmp_path_factory.mktemp("hierarchies")
     cache = {}

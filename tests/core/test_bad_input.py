@@ -18,9 +18,10 @@ import pytest
 from osgeo import gdal
 
 import core
-import core.inputs
-import core.mesh
-import core.triangulate
+import core.engine.inputs
+import core.pipeline
+import core.engine.mesh
+import core.engine.triangulate
 from core import Cancelled, InputError, build_hierarchy, check_output_path, read_dem, write_geopackage
 from core import __main__ as cli
 from odd_files import tif, vector
@@ -167,7 +168,7 @@ def test_proc_is_refused_before_any_work_even_as_root(tmp_path, monkeypatch, cap
 
     def read_dem_too_early(*args, **kwargs):
         raise AssertionError("the DEM was read before the output was checked")
-    monkeypatch.setattr(cli, "read_dem", read_dem_too_early)
+    monkeypatch.setattr(core.pipeline, "read_dem", read_dem_too_early)
     assert cli.main([SAMPLE_DEM, target, "--tolerances", "80,40", "-q"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: cannot write in the folder /proc") and len(err.strip().splitlines()) == 1, err
@@ -178,12 +179,12 @@ def test_proc_is_refused_before_any_work_even_as_root(tmp_path, monkeypatch, cap
 
 def test_read_dem_states_the_estimate_before_reading_the_band(tmp_path, monkeypatch):
     path = huge_vrt(tmp_path / "big.vrt", cols=3000, rows=2000)
-    monkeypatch.setattr(core.inputs, "available_memory", lambda: 1.0e9)
+    monkeypatch.setattr(core.engine.inputs, "available_memory", lambda: 1.0e9)
 
     def too_early(*args, **kwargs):
         raise AssertionError("the band was read before the memory check")
     monkeypatch.setattr(gdal.Band, "ReadAsArray", too_early)
-    need = re.escape(f"{3000 * 2000 * core.inputs.BYTES_PER_POST / 1e9:.1f}")
+    need = re.escape(f"{3000 * 2000 * core.engine.inputs.BYTES_PER_POST / 1e9:.1f}")
     with pytest.raises(InputError, match=rf"^big\.vrt: 3000 x 2000 posts would need about {need} GB of memory, "
                                          r"1\.0 GB is available: crop the DEM \(gdal_translate -srcwin.*\) or "
                                          r"resample it to coarser posts \(gdalwarp -tr\) and run again$"):
@@ -191,22 +192,22 @@ def test_read_dem_states_the_estimate_before_reading_the_band(tmp_path, monkeypa
 
 
 def test_a_dem_larger_than_any_memory_is_refused_without_help(tmp_path):
-    need = re.escape(f"{1e12 * core.inputs.BYTES_PER_POST / 1e9:.1f}")
+    need = re.escape(f"{1e12 * core.engine.inputs.BYTES_PER_POST / 1e9:.1f}")
     with pytest.raises(InputError, match=rf"^huge\.vrt: 1000000 x 1000000 posts would need about {need} GB "
                                          r"of memory, [0-9.]+ GB is available: crop the DEM"):
         read_dem(huge_vrt(tmp_path / "huge.vrt", cols=1_000_000, rows=1_000_000))
 
 
 def test_build_hierarchy_refuses_before_allocating(monkeypatch):
-    monkeypatch.setattr(core.inputs, "available_memory", lambda: 1.0e9)
+    monkeypatch.setattr(core.engine.inputs, "available_memory", lambda: 1.0e9)
 
     def too_early(*args, **kwargs):
         raise AssertionError("the grid was built before the memory check")
-    monkeypatch.setattr(core.triangulate, "Grid", too_early)
+    monkeypatch.setattr(core.engine.triangulate, "Grid", too_early)
     z = np.broadcast_to(np.float32(100.0), (3000, 3000))  # 9 M posts in no memory: a stride-0 view
     tracemalloc.start()
     try:
-        need = re.escape(f"{9e6 * core.inputs.BYTES_PER_POST / 1e9:.1f}")
+        need = re.escape(f"{9e6 * core.engine.inputs.BYTES_PER_POST / 1e9:.1f}")
         with pytest.raises(InputError, match=rf"^elevation: 3000 x 3000 posts would need about {need} GB of "
                                              r"memory, 1\.0 GB is available: crop the DEM"):
             build_hierarchy(z, None, (30, 30), (10,))
@@ -217,7 +218,7 @@ def test_build_hierarchy_refuses_before_allocating(monkeypatch):
 
 
 def test_cli_memory_refusal_is_one_line_and_writes_nothing(tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(core.inputs, "available_memory", lambda: 1.0e5)
+    monkeypatch.setattr(core.engine.inputs, "available_memory", lambda: 1.0e5)
     target = old_output(tmp_path)
     assert cli.main([SAMPLE_DEM, str(target), "--tolerances", "80,40", "-q"]) == 2
     err = capsys.readouterr().err.strip()
@@ -284,7 +285,7 @@ def test_cli_cancel_in_the_middle_of_a_level_leaves_the_existing_file(tmp_path, 
 @pytest.fixture
 def engine_fails(monkeypatch):
     """triangle_stats raises RuntimeError on its 3rd call; returns the list of calls."""
-    real = core.raster_stats.triangle_stats
+    real = core.engine.raster_stats.triangle_stats
     calls = []
 
     def failing(*args, **kwargs):
@@ -292,8 +293,8 @@ def engine_fails(monkeypatch):
         if len(calls) == 3:
             raise RuntimeError("injected engine failure")
         return real(*args, **kwargs)
-    monkeypatch.setattr(core.raster_stats, "triangle_stats", failing)
-    monkeypatch.setattr(core.mesh, "triangle_stats", failing)  # raising=True: fails if mesh stops using it
+    monkeypatch.setattr(core.engine.raster_stats, "triangle_stats", failing)
+    monkeypatch.setattr(core.engine.mesh, "triangle_stats", failing)  # raising=True: fails if mesh stops using it
     return calls
 
 
@@ -309,14 +310,14 @@ def test_an_exception_inside_the_engine_writes_nothing(tmp_path, engine_fails, e
 # `python3 -m core` in a process of its own, with triangle_stats failing on its 3rd call.
 FAILING_CLI = """
 import runpy, sys
-import core.mesh
-real, calls = core.mesh.triangle_stats, []
+import core.engine.mesh
+real, calls = core.engine.mesh.triangle_stats, []
 def failing(*args, **kwargs):
     calls.append(1)
     if len(calls) == 3:
         raise RuntimeError("injected engine failure")
     return real(*args, **kwargs)
-core.mesh.triangle_stats = failing
+core.engine.mesh.triangle_stats = failing
 sys.argv[0] = "core"
 runpy.run_module("core", run_name="__main__", alter_sys=True)
 """

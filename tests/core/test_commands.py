@@ -7,8 +7,8 @@ import pytest
 from shapely.geometry import box, mapping, shape
 
 from core import __main__ as cli
-from core.extract import extract_tin
-from core.locate import locate
+from core.tools.extract import extract_tin
+from core.tools.locate import locate
 
 from test_export import read_2dm
 

@@ -8,8 +8,8 @@ import pytest
 
 from core import Cancelled, InputError, build_hierarchy, read_dem
 from core.hierarchy import CENTRE, EDGE, FLIPPED, INITIAL
-from core.raster_stats import Grid
-from core.start import grid_start
+from core.engine.raster_stats import Grid
+from core.engine.start import grid_start
 
 import data
 from invariants import check_hierarchy

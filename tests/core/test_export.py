@@ -5,7 +5,7 @@ import pyproj
 import pytest
 
 from core import InputError
-from core.export import level_mesh, utm_zone, write_mesh
+from core.tools.export import level_mesh, utm_zone, write_mesh
 
 
 def read_2dm(path):

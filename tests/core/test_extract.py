@@ -9,7 +9,7 @@ from shapely.geometry import MultiPolygon, Point, Polygon, box
 from shapely.vectorized import contains, touches
 
 from core import Cancelled, InputError
-from core.extract import extract_tin, level_for
+from core.tools.extract import extract_tin, level_for
 
 from invariants import check_tin
 

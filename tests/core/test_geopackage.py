@@ -14,11 +14,12 @@ import pytest
 from osgeo import ogr
 
 import core
+import core.pipeline
 from core import Cancelled, InputError, SPLIT_NAMES, build_hierarchy, read_dem, write_geopackage
 from core import __main__ as cli
-from core import geopackage as gp
-from core import gpkg_rows
-from core.geopackage import check_output_path, plugin_version, read_geopackage
+from core.geopackage import parts, schema, writer as gp
+from core.geopackage import plugin_version, read_geopackage
+from core.safe_output import check_output_path
 from core import parse_tolerances
 import data
 
@@ -32,7 +33,7 @@ QML = "<!DOCTYPE qgis PUBLIC 'http://mrcc.com/qgis.dtd' 'SYSTEM'><qgis version=\
 @pytest.fixture
 def grid(make, tmp_path, monkeypatch):
     """A 3-level grid hierarchy written with a tiny chunk, so that rows cross many chunk borders."""
-    monkeypatch.setattr(gpkg_rows, "CHUNK", 7)
+    monkeypatch.setattr(parts, "CHUNK", 7)
     h = make.grid()
     dem = make.dem(np.zeros(h.shape))
     path = tmp_path / "grid.gpkg"
@@ -267,7 +268,7 @@ def test_levels_and_header_tables(grid):
 def test_version_comes_from_metadata_txt(monkeypatch, tmp_path):
     text = open(os.path.join(REPO, "metadata.txt"), encoding="utf-8").read()
     assert plugin_version() == re.search(r"^version\s*=\s*(\S+)", text, re.M).group(1)
-    monkeypatch.setattr(gp, "_PACKAGE", str(tmp_path / "core"))
+    monkeypatch.setattr(schema, "_PACKAGE", str(tmp_path / "core"))
     assert plugin_version() == "0"
 
 
@@ -402,7 +403,7 @@ def test_default_styles_come_from_resources(make, tmp_path, monkeypatch):
     (tmp_path / "pkg" / "core").mkdir(parents=True)
     (tmp_path / "pkg" / "resources").mkdir()
     (tmp_path / "pkg" / "resources" / "level.qml").write_text("LEVEL", encoding="utf-8")
-    monkeypatch.setattr(gp, "_PACKAGE", str(tmp_path / "pkg" / "core"))
+    monkeypatch.setattr(schema, "_PACKAGE", str(tmp_path / "pkg" / "core"))
     h, z = make.two_triangles()
     write_geopackage(tmp_path / "d.gpkg", h, make.dem(z))
     assert table(str(tmp_path / "d.gpkg"), "SELECT f_table_name, styleQML FROM layer_styles ORDER BY id") \
@@ -431,7 +432,7 @@ def test_failure_mid_write_leaves_the_old_file_and_no_temporary(make, tmp_path, 
 
 
 def test_cancel_mid_write_leaves_the_old_file_and_no_temporary(make, tmp_path, monkeypatch):
-    monkeypatch.setattr(gpkg_rows, "CHUNK", 5)
+    monkeypatch.setattr(parts, "CHUNK", 5)
     target = old_file(tmp_path)
     before = target.read_bytes()
     calls = []
@@ -553,7 +554,7 @@ def test_cli_checks_the_output_before_working(tmp_path):
 def test_cli_cancel_in_process(tmp_path, helens_crop, monkeypatch, capsys):
     def cancelled(*args, **kwargs):
         raise Cancelled()
-    monkeypatch.setattr(cli, "build_hierarchy", cancelled)
+    monkeypatch.setattr(core.pipeline, "build_hierarchy", cancelled)
     assert cli.main([helens_crop, str(tmp_path / "x.gpkg"), "--tolerances", "10"]) == 130
     assert "cancelled" in capsys.readouterr().err
     assert os.listdir(tmp_path) == []
@@ -594,7 +595,7 @@ def test_page_size_by_the_rows_and_the_hosts_own_pragmas_kept(make, tmp_path, mo
     from osgeo import gdal
     h = make.grid()
     rows = h.levels[-1].n_triangles
-    monkeypatch.setattr(gp, "_LARGE_PAGES_FROM", rows if large else 10 ** 9)
+    monkeypatch.setattr(schema, "_LARGE_PAGES_FROM", rows if large else 10 ** 9)
     gdal.SetConfigOption("OGR_SQLITE_PRAGMA", "auto_vacuum=FULL")  # a pragma the file keeps, set by the host
     try:
         write_geopackage(tmp_path / "p.gpkg", h, make.dem(np.zeros(h.shape)))
@@ -603,7 +604,7 @@ def test_page_size_by_the_rows_and_the_hosts_own_pragmas_kept(make, tmp_path, mo
     finally:
         gdal.SetConfigOption("OGR_SQLITE_PRAGMA", None)
     path = str(tmp_path / "p.gpkg")
-    assert table(path, "PRAGMA page_size") == [(gpkg_rows.PAGE_SIZE if large else 4096,)]
+    assert table(path, "PRAGMA page_size") == [(parts.PAGE_SIZE if large else 4096,)]
     assert table(path, "PRAGMA auto_vacuum") == [(1,)]
     assert_same(read_geopackage(path), h)
 

@@ -2,49 +2,18 @@
 """The GeoPackage a run writes, byte for byte in content, against digests recorded before the
 core was reorganised (issue 29): the same triangles, ids, attributes, points, tables and R*trees.
 
-A change that is meant to change the output must say so and record the new digests here
-(`/usr/bin/python3 -m pytest tests/core/test_golden.py --golden-print` prints them)."""
+A change that is meant to change the output must say so and record the new digests in
+tests/golden.py (`/usr/bin/python3 -m pytest tests/core/test_golden.py --golden-print -s` prints them)."""
 import os
 
 import pytest
 from osgeo import gdal
 
 from core.__main__ import main
-from golden import content_digest
+from golden import GOLDEN, GOLDEN_CASES, content_digest
 import data
 
 DEM_DIR = str(data.DEM_DIR)
-
-# name -> (file, srcWin or None, command-line options)
-GOLDEN_CASES = {
-    "default_alps_voids": ("N47E011.hgt", (420, 300, 300, 260), []),
-    "paper_alps_voids": ("N47E011.hgt", (420, 300, 300, 260), ["--paper"]),
-    "defloriani_alps": ("N47E011.hgt", (420, 300, 300, 260), ["--method", "defloriani"]),
-    "percent_usual_capped": ("N45E006.hgt", (300, 300, 240, 200),
-                             ["--significance", "percent", "--percent", "60", "--centre", "usual",
-                              "--max-triangles", "600,1500,3000,0"]),
-    "rectangle_noflips": ("S17W069.hgt", (200, 360, 200, 200), ["--start", "rectangle", "--no-flips"]),
-    "helens_cell12": ("SainteHelens.dem", None, ["--cell", "12"]),
-    "default_N44W072": ("N44W072.hgt", None, []),
-    "tiled_alps": ("N47E011.hgt", (420, 300, 300, 260), ["--tile-size", "101"]),
-    "tiled_alps_2_workers": ("N47E011.hgt", (420, 300, 300, 260), ["--tile-size", "101", "--workers", "2"]),
-    "tiled_paper_helens": ("SainteHelens.dem", None, ["--tile-size", "64", "--paper"]),
-    "untiled_2_workers": ("N47E011.hgt", (420, 300, 300, 260), ["--workers", "2"]),
-}
-
-GOLDEN = {
-    "default_N44W072": "1e6e48e1e2ffd191",
-    "default_alps_voids": "5da7725cc0c378f7",
-    "defloriani_alps": "51f2d7d6e4eed6f0",
-    "helens_cell12": "22dbd4e3886a3669",
-    "paper_alps_voids": "d5daa139f2f34762",
-    "percent_usual_capped": "02b274b49e2894e6",
-    "rectangle_noflips": "6af3985627bbb0cc",
-    "tiled_alps": "ccbc4f6a1ed660fa",
-    "tiled_alps_2_workers": "ccbc4f6a1ed660fa",
-    "tiled_paper_helens": "ba7ab8ab8051fa98",
-    "untiled_2_workers": "5da7725cc0c378f7",
-}
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from core.locate import locate
+from core.tools.locate import locate
 
 from invariants import orient
 

@@ -3,7 +3,8 @@
 import numpy as np
 from hypothesis import given, strategies as st
 
-from core.raster_stats import orient, rasterise
+from core.engine.geometry import orient
+from core.engine.raster_stats import rasterise
 
 coordinate = st.integers(0, 3000)
 

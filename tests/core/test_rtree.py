@@ -5,8 +5,9 @@ import sqlite3
 import numpy as np
 import pytest
 
-from core import Cancelled, rtree
-from core.gpkg_rows import Loaded
+from core import Cancelled
+from core.geopackage import rtree
+from core.geopackage.parts import Loaded
 
 
 def shadow_tables(con, name):

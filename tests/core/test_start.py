@@ -8,9 +8,9 @@ from hypothesis import given, strategies as st
 
 from core import build_hierarchy, read_dem
 from core.hierarchy import INITIAL
-from core.raster_stats import Grid
-from core import start
-from core.start import LADDER, FLAT_SHARE, automatic_cell, choose_cell, grid_start
+from core.engine.raster_stats import Grid
+from core.engine import start
+from core.engine.start import LADDER, FLAT_SHARE, automatic_cell, choose_cell, grid_start
 
 import data
 

@@ -18,13 +18,13 @@ from hypothesis import given, settings, strategies as st
 from osgeo import gdal
 
 import data
-import core.tiles
-from core import Cancelled, InputError, read_dem, read_geopackage, write_geopackage
-from core.merge import TileScan, merge_tiles
-from core.seams import refine_profile
-from core.tiles import bounds, plan_tiles, run_tile, write_tiled
-from core.triangulate import build_hierarchy
-from core.workers import ordered_results, shared_pool
+import core.pipeline
+from core import Cancelled, InputError, Options, read_dem, read_geopackage, write_geopackage
+from core.tiling.merge import TileScan, merge_tiles
+from core.tiling.seams import refine_profile
+from core.tiling.tiles import bounds, plan_tiles, run_tile
+from core.pipeline import build_hierarchy
+from core.parallel.pool import ordered_results, shared_pool
 from invariants import check_hierarchy
 from part_files import part_files
 from test_random_terrain import nodata, terrain
@@ -42,9 +42,17 @@ def write_tif(path, z, dx=30.0, dy=30.0):
     return str(path)
 
 
+def write_tiled(dem, output, tolerances, tile_size, *, workers=1, scheduler=None, progress=None, is_cancelled=None,
+                **options):
+    """A tiled run of the pipeline: (merged hierarchy, warnings)."""
+    made = core.pipeline.run(dem, output, tolerances, Options(**options), tile_size=tile_size, workers=workers,
+                             scheduler=scheduler, progress=progress, is_cancelled=is_cancelled)
+    return made.hierarchy, made.warnings
+
+
 def merged(path, size, tolerances, **options):
     """The merged hierarchy of a tiled run, in this process and in memory."""
-    plan = plan_tiles(path, size, tolerances, **options)
+    plan = plan_tiles(path, size, tolerances, Options(**options))
     results = [run_tile(task) for task in plan.tasks]
     m = merge_tiles(lambda i: results[i].arrays, len(results), plan.dem.shape, plan.dem.spacing, plan.tolerances,
                     options.get("method", "adaptive"), plan.options, size)
@@ -271,8 +279,8 @@ def test_a_tile_file_failing_in_the_writers_workers_leaves_no_output_and_no_part
     for task in plan.tasks:
         parts[task.index] = str(tmp_path / f"tile{task.index}.npz")
         np.savez(parts[task.index], **run_tile(task).arrays)
-    m = merge_tiles(functools.partial(core.tiles._load_part, parts), len(parts), plan.dem.shape, plan.dem.spacing,
-                    plan.tolerances, "adaptive", plan.options, 101)
+    m = merge_tiles(functools.partial(core.pipeline._load_part, parts), len(parts), plan.dem.shape,
+                    plan.dem.spacing, plan.tolerances, "adaptive", plan.options, 101)
     with open(parts[len(parts) - 1], "r+b") as f:  # damaged after the merge read it
         f.truncate(100)
     out = tmp_path / "out" / "failed.gpkg"
@@ -286,9 +294,8 @@ def test_a_long_run_keeps_its_tile_files_from_the_stale_part_clean_up(seam_voids
     """The writer's start removes part files untouched for STALE_SECONDS: the run's own tile results,
     written minutes (here: seconds) before, must not look like a killed run's."""
     import core.safe_output
-    import core.tiles
     monkeypatch.setattr(core.safe_output, "STALE_SECONDS", 1.0)
-    monkeypatch.setattr(core.tiles, "_TOUCH_SECONDS", 0.1)
+    monkeypatch.setattr(core.pipeline, "TOUCH_SECONDS", 0.1)
     started = []
     out = tmp_path / "long.gpkg"
     write_tiled(seam_voids, out, [40, 20, 10], 64, progress=lambda f: started.append(time.monotonic()))
@@ -373,7 +380,7 @@ def test_results_closed_after_the_last_leave_a_shared_pool_running():
 def test_bad_tiled_runs_are_refused_before_the_work(seam_voids, call, message):
     call = dict(call)
     with pytest.raises(InputError, match=message):
-        plan_tiles(seam_voids, call.pop("size"), [40, 20], **call)
+        plan_tiles(seam_voids, call.pop("size"), [40, 20], Options(**call))
 
 
 def test_the_cli_runs_tiles_and_refuses_a_scheduler_without_them(seam_voids, tmp_path):
@@ -389,7 +396,7 @@ def test_the_cli_runs_tiles_and_refuses_a_scheduler_without_them(seam_voids, tmp
                              stdin=subprocess.DEVNULL)  # without tiles, workers bind the rows
     assert untiled.returncode == 0, untiled.stderr
     assert read_geopackage(tmp_path / "untiled.gpkg").levels[-1].n_triangles > 0
-    for extra, message in ((["--scheduler", "tcp://127.0.0.1:1"], "expected --tile-size too"),
+    for extra, message in ((["--scheduler", "tcp://127.0.0.1:1"], "shares out tiles: expected a tile size too"),
                            (["--workers", "-1"], "workers: expected 0 (one per core) or a whole number")):
         refused = subprocess.run([sys.executable, "-m", "core", seam_voids, str(tmp_path / "x.gpkg"), "--tolerances",
                                   "40", *extra], cwd=REPO, capture_output=True, text=True, env=env,
@@ -412,7 +419,7 @@ def test_a_dask_worker_gets_back_glibcs_adaptive_malloc():
     # Dask's nanny starts workers with MALLOC_TRIM_THRESHOLD_=65536: every 1 MiB temporary is then
     # mapped afresh, its 256 pages faulted in each time, unless the worker undoes it.
     code = ("import resource, sys, numpy as np\n"
-            "from core import workers\n"
+            "from core.parallel import cluster as workers\n"
             "if sys.argv[1] == 'undone':\n"
             "    workers._adaptive_malloc()\n"
             "before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt\n"

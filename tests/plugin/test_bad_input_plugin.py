@@ -28,7 +28,7 @@ import pytest
 from osgeo import gdal
 
 from plugin_env import SAMPLE_DEM, headless_env, query, real_dem
-from core.inputs import BYTES_PER_POST
+from core.engine.inputs import BYTES_PER_POST
 from odd_files import tif, vector
 
 BOTH, EXISTING, FRESH = ("fresh", "existing"), ("existing",), ("fresh",)
@@ -85,29 +85,29 @@ CASES = {
                                  r"Raster > Extraction > Clip\) or resample it", BOTH),
     # tolerances (test_qgis_process.py runs the increasing and non-numeric ones)
     "tolerances-empty": Case({"TOLERANCES": ""},
-                             r"tolerances: expected one or more heights such as '80, 40, 20, 10', got nothing",
+                             r"TOLERANCES: expected one or more heights such as '80, 40, 20, 10', got nothing",
                              EXISTING),
-    "tolerances-zero": Case({"TOLERANCES": "80,0"}, r"tolerances: expected positive heights, got '0'", FRESH),
-    "tolerances-negative": Case({"TOLERANCES": "80,-5"}, r"tolerances: expected positive heights, got '-5'",
+    "tolerances-zero": Case({"TOLERANCES": "80,0"}, r"TOLERANCES: expected positive heights, got '0'", FRESH),
+    "tolerances-negative": Case({"TOLERANCES": "80,-5"}, r"TOLERANCES: expected positive heights, got '-5'",
                                 EXISTING),
     "tolerances-repeated": Case({"TOLERANCES": "80,40,40"},
-                                r"tolerances: 40 appears twice \(read as 80, 40, 40\): each level needs its own "
+                                r"TOLERANCES: 40 appears twice \(read as 80, 40, 40\): each level needs its own "
                                 r"tolerance", FRESH),
     "tolerances-17-levels": Case({"TOLERANCES": ",".join(str(10 * k) for k in range(17, 0, -1))},
-                                 r"tolerances: at most 16 levels, got 17", EXISTING),
+                                 r"TOLERANCES: at most 16 levels, got 17", EXISTING),
     # options (test_qgis_process.py runs PERCENT 0)
     "max-triangles-negative": Case({"MAX_TRIANGLES": "-5"},
-                                   r"max_triangles: expected whole numbers from 0 \(no cap\) to 2147483647, "
+                                   r"MAX_TRIANGLES: expected whole numbers from 0 \(no cap\) to 2147483647, "
                                    r"got '-5'", EXISTING),
     # issue 12: caps below the start, not whole, too large; bands not whole; enums out of range
-    "max-triangles-1": Case({"MAX_TRIANGLES": "1"}, r"max_triangles: the start has \d+ triangles \(level 1 "
+    "max-triangles-1": Case({"MAX_TRIANGLES": "1"}, r"MAX_TRIANGLES: the start has \d+ triangles \(level 1 "
                                                     r"cannot have fewer\): expected 0 \(no cap\) or at least \d+, "
                                                     r"got 1", FRESH),
-    "max-triangles-3": Case({"MAX_TRIANGLES": "3"}, r"max_triangles: the start has \d+ triangles", EXISTING),
-    "max-triangles-2.5": Case({"MAX_TRIANGLES": "2.5"}, r"max_triangles: expected whole numbers .* got '2\.5'",
+    "max-triangles-3": Case({"MAX_TRIANGLES": "3"}, r"MAX_TRIANGLES: the start has \d+ triangles", EXISTING),
+    "max-triangles-2.5": Case({"MAX_TRIANGLES": "2.5"}, r"MAX_TRIANGLES: expected whole numbers .* got '2\.5'",
                               FRESH),
     "max-triangles-2^32+1": Case({"MAX_TRIANGLES": "4294967297"},
-                                 r"max_triangles: expected whole numbers from 0 \(no cap\) to 2147483647, got "
+                                 r"MAX_TRIANGLES: expected whole numbers from 0 \(no cap\) to 2147483647, got "
                                  r"'4294967297'", EXISTING),
     "max-triangles-decreasing": Case({"MAX_TRIANGLES": "5000,1000"}, r"caps that do not decrease", FRESH),
     "band-1.5": Case({"BAND": "1.5"}, r"BAND: expected a whole number such as 1, got '1\.5'", EXISTING),
@@ -128,10 +128,9 @@ CASES = {
                           r"the file name t+\.gpkg is too long \(250 characters\)", FRESH),
     "output-under-a-file": Case({"OUTPUT": "{inputs}/dem.tif/tin.gpkg"},
                                 r"/dem\.tif is a file, not a folder: choose an output in a folder", FRESH),
-    "percent-minus-5": Case({"PERCENT": "-5"}, r"PERCENT must be greater than 0 and at most 100 \(got -5\)",
-                            FRESH),
-    "percent-150": Case({"PERCENT": "150"}, r"PERCENT must be greater than 0 and at most 100 \(got 150\)",
-                        EXISTING),
+    "percent-minus-5": Case({"PERCENT": "-5"}, r"PERCENT: expected a number in \(0, 100\], got -5", FRESH),
+    "percent-0": Case({"PERCENT": "0"}, r"PERCENT: expected a number in \(0, 100\], got 0", FRESH),
+    "percent-150": Case({"PERCENT": "150"}, r"PERCENT: expected a number in \(0, 100\], got 150", EXISTING),
     # the output
     "output-is-a-folder": Case({}, r"/tin\.gpkg is a folder: expected the path of a \.gpkg file", FRESH),
     # os.access() lets root write anywhere; /proc takes no new file, even from root. With a DEM that
@@ -254,10 +253,10 @@ class Feedback(QgsProcessingFeedback):
 app = QgsApplication([], False)
 app.initQgis()
 import aht
-import aht.core.mesh
+import aht.core.engine.mesh
 plugin = aht.classFactory(None)
 plugin.initProcessing()
-real, calls = aht.core.mesh.triangle_stats, []
+real, calls = aht.core.engine.mesh.triangle_stats, []
 
 def failing(*args, **kwargs):
     calls.append(1)
@@ -268,7 +267,7 @@ def failing(*args, **kwargs):
 reports = []
 for scenario in json.loads(sys.argv[1]):
     calls.clear()
-    aht.core.mesh.triangle_stats = failing if scenario["fail"] else real
+    aht.core.engine.mesh.triangle_stats = failing if scenario["fail"] else real
     algorithm = QgsApplication.processingRegistry().createAlgorithmById("aht:hierarchicaltin")
     context = QgsProcessingContext()
     context.setProject(QgsProject.instance())

@@ -67,8 +67,8 @@ def test_metadata_has_what_the_plugin_repository_requires(package):
 
 def test_plugin_code_never_uses_iface():
     # qgis_process passes no interface: nothing reachable from classFactory/initProcessing may use it.
-    for source in (REPO / "aht_qgis").glob("*.py"):
-        assert "iface." not in source.read_text(), source.name
+    for source in [*(REPO / "aht_qgis").rglob("*.py"), *(REPO / "core").rglob("*.py")]:
+        assert "iface." not in source.read_text(), source.relative_to(REPO).as_posix()
 
 
 def test_make_install_puts_the_plugin_in_the_user_profile(tmp_path):

@@ -6,7 +6,7 @@ import sqlite3
 from plugin_env import SAMPLE_DEM, query
 from test_toolbox import parameters, toolbox_run
 
-from core.tiles import write_tiled
+from core.pipeline import run
 
 
 def rows(path):
@@ -27,7 +27,7 @@ def test_qgis_process_with_tiles_and_two_workers_writes_what_the_core_writes(run
     # 200 posts: tiles from posts 0, 66, 132 and 198, the last one 2 posts wide: 4 x 4 tiles
     assert query(output, "SELECT count(DISTINCT tile) FROM level_1") == [(16,)]
     core = tmp_path / "core.gpkg"
-    write_tiled(str(SAMPLE_DEM), core, [80, 40, 20], 67, workers=1)
+    run(str(SAMPLE_DEM), core, [80, 40, 20], tile_size=67, workers=1)
     assert rows(output) == rows(core)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["core.gpkg", "tiled.gpkg"]
 
@@ -55,4 +55,4 @@ def test_progress_counts_tiles_and_a_cancel_stops_the_workers(profile, tmp_path)
 def test_a_bad_tile_size_is_refused_in_one_line(run_algorithm, tmp_path):
     done, _ = run_algorithm(INPUT=SAMPLE_DEM, TOLERANCES="80,40", TILE_SIZE=1, OUTPUT=tmp_path / "x.gpkg")
     assert done.returncode != 0
-    assert "TILE_SIZE must be 0 (no tiles) or a tile size of at least 2 posts (got 1)" in done.stdout + done.stderr
+    assert "TILE_SIZE: expected a whole number of posts >= 2, got 1" in done.stdout + done.stderr

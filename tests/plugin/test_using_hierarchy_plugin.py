@@ -12,9 +12,9 @@ from shapely.geometry import Point, box, mapping
 from shapely.ops import transform
 from shapely.vectorized import contains, touches
 
-from core.extract import extract_tin
-from core.locate import locate
-from core.stored import open_hierarchy
+from core.tools.extract import extract_tin
+from core.tools.locate import locate
+from core.tools.stored import open_hierarchy
 from invariants import check_tin
 from plugin_env import SAMPLE_DEM, query, real_dem
 from test_toolbox import toolbox_run

@@ -102,7 +102,7 @@ def main(spec):
         import processing
         try:
             results, ok = processing.run(algorithm_id, parameters, context=context, feedback=feedback), True
-        except Exception as error:  # noqa: BLE001 - the report says what failed
+        except Exception as error:  # broad on purpose: whatever fails, the report says what
             results, ok = {}, False
             feedback.messages["error"].append(str(error))
     else:

@@ -25,32 +25,38 @@ GOLDEN_CASES = {
     "untiled_2_workers": ("N47E011.hgt", (420, 300, 300, 260), ["--workers", "2"]),
 }
 
+# The data digests, recorded on 9a70545 (whose full digests, styles included, equal those of the code
+# before the reorganisation, 9d08c25).
 GOLDEN = {
-    "default_N44W072": "1e6e48e1e2ffd191",
-    "default_alps_voids": "5da7725cc0c378f7",
-    "defloriani_alps": "51f2d7d6e4eed6f0",
-    "helens_cell12": "22dbd4e3886a3669",
-    "paper_alps_voids": "d5daa139f2f34762",
-    "percent_usual_capped": "02b274b49e2894e6",
-    "rectangle_noflips": "6af3985627bbb0cc",
-    "tiled_alps": "ccbc4f6a1ed660fa",
-    "tiled_alps_2_workers": "ccbc4f6a1ed660fa",
-    "tiled_paper_helens": "ba7ab8ab8051fa98",
-    "untiled_2_workers": "5da7725cc0c378f7",
+    "default_N44W072": "1ad578b5c98bd127",
+    "default_alps_voids": "2f1a35541c52ea28",
+    "defloriani_alps": "532a73d23d201ddd",
+    "helens_cell12": "ba0a549ec4196ba6",
+    "paper_alps_voids": "f859aadeb263fc2f",
+    "percent_usual_capped": "546d3259cadae963",
+    "rectangle_noflips": "f0018177e50180df",
+    "tiled_alps": "947c3f878c4ce55d",
+    "tiled_alps_2_workers": "947c3f878c4ce55d",
+    "tiled_paper_helens": "ebe31f508228ef19",
+    "untiled_2_workers": "2f1a35541c52ea28",
 }
 
 
 # Columns that hold when the file was written, not what it holds.
 _TIME_COLUMNS = {"last_change", "update_time", "update_date", "created"}
+# How QGIS shows the layers (styles, field aliases), not what they hold: the desktop issue (30) changes
+# them on purpose; the digests cover the data, tests/core/test_geopackage.py the styles.
+_PRESENTATION = {"layer_styles", "gpkg_data_columns", "gpkg_data_column_constraints", "gpkg_extensions"}
 
 
 def content_digest(path):
-    """sha256 over every table's rows, in table-name order, rows in rowid order."""
+    """sha256 over every data table's rows, in table-name order, rows in rowid order."""
     con = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
     digest = hashlib.sha256()
     try:
         tables = [n for (n,) in con.execute(
-            "SELECT name FROM sqlite_master WHERE type = 'table' AND name NOT LIKE 'sqlite_%' ORDER BY name")]
+            "SELECT name FROM sqlite_master WHERE type = 'table' AND name NOT LIKE 'sqlite_%' ORDER BY name")
+            if n not in _PRESENTATION]
         for table in tables:
             columns = [c[1] for c in con.execute(f'PRAGMA table_info("{table}")')]
             kept = [c for c in columns if c not in _TIME_COLUMNS]

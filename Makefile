@@ -12,7 +12,8 @@ SAMPLE_DEM := resources/mount_washington_srtm3.tif
 DEMO_TOLERANCES := 80,40,20,10
 
 DEB_PACKAGES := qgis python3-qgis qgis-providers python3-gdal gdal-bin python3-numpy python3-shapely python3-dask python3-distributed \
-	python3-pyproj python3-fiona python3-pytest python3-hypothesis python3-matplotlib python3-venv python3-flake8 python3-pep8-naming
+	python3-pyproj python3-fiona python3-pytest python3-hypothesis python3-matplotlib python3-venv python3-flake8 python3-pep8-naming \
+	python3-markdown xvfb xauth
 SUDO := $(if $(filter 0,$(shell id -u)),,sudo)
 
 # Headless QGIS: no display, a throwaway profile so runs never touch the user's settings, and no
@@ -41,14 +42,16 @@ lint: deps
 test: deps lint
 	$(PYTHON) -m pytest tests/core
 	$(PYTHON) -m pytest tests/plugin
+	$(PYTHON) -m pytest tests/desktop
 
 test-long: deps
 	$(PYTHON) -m pytest tests/core --hypothesis-profile=long
 	$(PYTHON) -m pytest tests/plugin
 
 # The plugin zip: one folder aht/ with the plugin code at its top, the core as aht/core,
-# the resources, metadata.txt, LICENSE (plugins.qgis.org refuses a zip without it) and README.md
-# (the algorithms' Help button opens it).
+# the resources, metadata.txt, LICENSE (plugins.qgis.org refuses a zip without it), README.md (the project
+# page) and the algorithms' help, built from aht_qgis/help/<name>.md (not shipped, nor its builder, build.py)
+# into aht/help/<name>.html (the page the Help button opens) and <name>.short.html (the help panel's text).
 # Nothing else: no tests, no caches.
 package:
 	rm -rf $(BUILD)/aht $(DIST)/*.zip
@@ -58,6 +61,8 @@ package:
 	cp -R resources $(BUILD)/aht/resources
 	cp metadata.txt $(BUILD)/aht/
 	cp LICENSE README.md $(BUILD)/aht/
+	rm -f $(BUILD)/aht/help/*.md $(BUILD)/aht/help/build.py
+	$(PYTHON) aht_qgis/help/build.py $(BUILD)/aht/help
 	find $(BUILD)/aht \( -name __pycache__ -o -name '*.pyc' -o -name '*.aux.xml' \) -prune -exec rm -rf {} +
 	cd $(BUILD) && $(PYTHON) -m zipfile -c $(abspath $(PACKAGE)) aht
 	@echo "package: wrote $(PACKAGE)"

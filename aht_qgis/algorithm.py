@@ -8,12 +8,12 @@ from qgis.PyQt.QtCore import QCoreApplication, QUrl
 from qgis.PyQt.QtGui import QIcon
 
 from .core import Cancelled, InputError, OutputError
-from .resource_paths import HELP, HELP_PAGES, ICON
+from .resource_paths import ICON, help_page, help_source, short_help
 
 
 class AhtAlgorithm(QgsProcessingAlgorithm):
-    """The base of the provider's algorithms; each subclass names itself, and its help page is
-    help/<name()>.html."""
+    """The base of the provider's algorithms; each subclass names itself, and its help is built from
+    help/<name()>.md by `make package`: the page help/<name()>.html and the panel's help/<name()>.short.html."""
 
     def tr(self, text):
         return QCoreApplication.translate(type(self).__name__, text)
@@ -25,11 +25,23 @@ class AhtAlgorithm(QgsProcessingAlgorithm):
         return QIcon(str(ICON))
 
     def helpUrl(self):  # noqa: N802 - QGIS API
-        return QUrl.fromLocalFile(str(HELP)).toString() if HELP.is_file() else ""
+        """The file:// URL of the algorithm's page; run from the source tree, where no page was built, its
+        Markdown source; else none."""
+        for path in (help_page(self.name()), help_source(self.name())):
+            if path.is_file():
+                return QUrl.fromLocalFile(str(path)).toString()
+        return ""
 
     def shortHelpString(self):  # noqa: N802 - QGIS API
-        page = HELP_PAGES / f"{self.name()}.html"
-        return self.tr(page.read_text(encoding="utf-8").rstrip()) if page.is_file() else ""
+        """The help panel's text (a part of the page, about two screens), then the link to the whole page."""
+        short = short_help(self.name())
+        text = (self.tr(short.read_text(encoding="utf-8").rstrip()) if short.is_file()
+                else f"<p>{self.shortDescription()}</p>")
+        url = self.helpUrl()
+        if url:
+            text += self.tr('<p><a href="{}">The whole help</a>: every parameter, the outputs, examples '
+                            "(also the Help button).</p>").format(url)
+        return text
 
 
 @contextmanager

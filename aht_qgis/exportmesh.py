@@ -10,8 +10,8 @@ from qgis.core import (
     QgsProcessingParameterFileDestination,
     QgsProcessingUtils,
 )
+from qgis.PyQt.QtCore import QCoreApplication
 from pathlib import Path
-
 
 from .algorithm import core_errors
 from .core.tools.export import FORMATS, level_mesh, utm_zone, write_mesh
@@ -46,8 +46,13 @@ class ExportMesh(HierarchyAlgorithm):
         self.addParameter(QgsProcessingParameterEnum(
             self.FORMAT, self.tr("Format"), options=[self.tr("2DM (QGIS mesh, MDAL)"), self.tr("Wavefront OBJ"),
                                                      self.tr("PLY")], defaultValue=0))
-        self.addParameter(QgsProcessingParameterCrs(
-            self.TARGET_CRS, self.tr("Target CRS (empty: the hierarchy's)"), optional=True))
+        target = QgsProcessingParameterCrs(self.TARGET_CRS, self.tr("Target CRS (empty: the hierarchy's)"),
+                                           optional=True)
+        target.setHelp(self.tr("QGIS's 3D view needs a projected CRS: for a geographic hierarchy (any SRTM or DTED "
+                               "tile) its UTM zone, EPSG:326zz north of the equator or EPSG:327zz south, with "
+                               "zz = floor((longitude + 180) / 6) + 1, e.g. EPSG:32619 for 72° to 66° W. "
+                               "Left empty on a geographic hierarchy, the log names the zone."))
+        self.addParameter(target)
         self.addParameter(QgsProcessingParameterBoolean(
             self.LOAD_MESH, self.tr("Open the mesh (2DM) in the project"), defaultValue=False))
         self.addParameter(QgsProcessingParameterFileDestination(
@@ -65,7 +70,8 @@ class ExportMesh(HierarchyAlgorithm):
         zone = utm_zone(stored)
         if zone and not target.isValid():
             feedback.pushWarning(self.tr("The hierarchy is geographic: QGIS's 3D view needs a projected CRS, "
-                                         "e.g. its UTM zone EPSG:{} as TARGET_CRS").format(zone))
+                                         "so for a 3D view export with its UTM zone EPSG:{} as TARGET_CRS")
+                                 .format(zone))
         with core_errors(self.tr):
             vertices, faces = level_mesh(stored, level, target.toWkt() if target.isValid() else None)
             feedback.setProgress(30)
@@ -80,17 +86,19 @@ class ExportMesh(HierarchyAlgorithm):
                 details = QgsProcessingContext.LayerDetails(
                     self.tr("{} level {} mesh").format(Path(stored.path).stem, level),
                     context.project(), self.OUTPUT, QgsProcessingUtils.LayerHint.Mesh)
-                details.setPostProcessor(_mesh_3d(crs))
+                details.setPostProcessor(_mesh_3d(crs, zone))
                 context.addLayerToLoadOnCompletion(output, details)
         return {self.OUTPUT: output}
 
 
 class _Mesh3d(QgsProcessingLayerPostProcessorInterface):
-    """Gives the loaded mesh its CRS (a 2DM file holds none) and a 3D renderer on its heights."""
+    """Gives the loaded mesh its CRS (a 2DM file holds none) and a 3D renderer on its heights, then says in the
+    log how to open it in a 3D view from the project's CRS as it is then (the project's CRS is the user's:
+    an algorithm never changes it)."""
 
-    def __init__(self, crs):
+    def __init__(self, crs, zone):
         super().__init__()
-        self.crs = crs
+        self.crs, self.zone = crs, zone
 
     def postProcessLayer(self, layer, context, feedback):  # noqa: N802 - QGIS API
         if self.crs.isValid():
@@ -98,6 +106,32 @@ class _Mesh3d(QgsProcessingLayerPostProcessorInterface):
         renderer = mesh_3d_renderer()
         if renderer is not None:
             layer.setRenderer3D(renderer)
+        project = context.project()
+        if project is not None and feedback is not None:
+            line, warn = route_to_3d(project.crs(), self.crs, self.zone)
+            (feedback.pushWarning if warn else feedback.pushInfo)(line)
+
+
+def _tr(text):
+    return QCoreApplication.translate("ExportMesh", text)
+
+
+def route_to_3d(project_crs, mesh_crs, zone):
+    """(the log line that leads to a 3D view of the loaded mesh in fewest steps, whether it is a warning).
+    QGIS's New 3D Map View refuses a project in an unprojected CRS, such as a DEM tile's EPSG:4326."""
+    route = _tr("View > 3D Map Views > New 3D Map View")
+    if project_crs.isValid() and not project_crs.isGeographic():
+        return _tr("For a 3D view of the mesh: {}").format(route), False
+    if mesh_crs.isValid() and not mesh_crs.isGeographic():
+        target = mesh_crs.authid() or mesh_crs.description()
+    elif zone:
+        target = f"EPSG:{zone}"
+    else:
+        target = _tr("a projected CRS")
+    current = (project_crs.authid() or project_crs.description()) if project_crs.isValid() else _tr("none")
+    line = _tr("For a 3D view of the mesh, set the project CRS to {} (Project > Properties > CRS, or click the CRS "
+               "in the status bar), then {}: QGIS's 3D view does not support the project's unprojected CRS ({})")
+    return line.format(target, route, current), True
 
 
 # QgsMeshLayer3DRenderer is not in QGIS 3.22's Python bindings: the renderer is made from its XML by the
@@ -128,5 +162,5 @@ def mesh_3d_renderer():
     return registry.rendererMetadata("mesh").createRenderer(document.documentElement(), QgsReadWriteContext())
 
 
-def _mesh_3d(crs):
-    return kept_alive(_Mesh3d(crs))
+def _mesh_3d(crs, zone):
+    return kept_alive(_Mesh3d(crs, zone))

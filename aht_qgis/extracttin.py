@@ -1,5 +1,7 @@
 # SPDX-License-Identifier: GPL-2.0-or-later
 """Processing algorithm aht:extracttin: one level, or a crack-free TIN of mixed resolution by area."""
+from pathlib import Path
+
 import numpy as np
 from qgis.core import (
     QgsFeature,
@@ -20,6 +22,9 @@ from .compat import (DOUBLE, FIELD_DOUBLE, FIELD_INT, FIELD_LONG, NUMERIC_FIELD,
 from .algorithm import core_errors
 from .core.tools.extract import extract_tin
 from .core.geopackage.parts import triangle_wkb
+from .core.geopackage.styles import extract_style, triangle_sides
+from .layer_styling import style_loaded_layer
+from .resource_paths import RESOURCES
 from .hierarchy_parameters import (HierarchyAlgorithm, crs_of, hierarchy_parameter, level_of, level_parameter, opened,
                                    to_hierarchy_crs)
 
@@ -95,10 +100,28 @@ class ExtractTin(HierarchyAlgorithm):
                 features.append(feature)
             sink.addFeatures(features, QgsFeatureSink.FastInsert)
             feedback.setProgress(100.0 * hi / total)
+        self.name_and_style(dest, context, stored, level)
         counts = np.bincount(tin.level, minlength=stored.n_levels + 1)[1:]
         feedback.pushInfo(self.tr("{:,} triangles: {}").format(
             len(T), ", ".join(self.tr("{:,} of level {}").format(int(c), k) for k, c in enumerate(counts, 1) if c)))
         return {self.OUTPUT: dest}
+
+    def name_and_style(self, dest, context, stored, level):
+        """The loaded TIN is named after the hierarchy and drawn in a category per level
+        (resources/extract.qml), whatever the format it was written in."""
+        if not context.willLoadLayerOnCompletion(dest):
+            return
+        details = context.layerToLoadOnCompletionDetails(dest)
+        stem = Path(stored.path).stem
+        details.name = (self.tr("{} TIN, level {}").format(stem, level) if level
+                        else self.tr("{} TIN by area").format(stem))
+        details.forceName = True  # "use file name as layer name" would give it the output's file name
+        template = RESOURCES / "extract.qml"
+        qml = None
+        if template.is_file():
+            tolerances = [lv.tolerance for lv in stored.hierarchy.levels]
+            qml = extract_style(template.read_text(encoding="utf-8"), tolerances, triangle_sides(stored.hierarchy))
+        details.setPostProcessor(style_loaded_layer(qml, True))
 
     def areas(self, parameters, context, stored, feedback):
         """[(shapely polygon in the hierarchy's CRS, tolerance)] of AREAS and TOLERANCE_FIELD."""

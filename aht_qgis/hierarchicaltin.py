@@ -17,7 +17,6 @@ from qgis.core import (
     QgsProcessingParameterBand,
     QgsProcessingParameterBoolean,
     QgsProcessingParameterEnum,
-    QgsProcessingParameterFileDestination,
     QgsProcessingParameterNumber,
     QgsProcessingParameterRasterLayer,
     QgsProcessingParameterString,
@@ -26,11 +25,14 @@ from qgis.core import (
 )
 
 from .algorithm import AhtAlgorithm, core_errors, named
-from .compat import ADVANCED, DOUBLE, INTEGER
+from .compat import ADVANCED, DOUBLE, INTEGER, POLYGON_SOURCE
 from .core import InputError, Options, parse_tolerances, read_dem, run
 from .core.geopackage.styles import level_style
 from .core.options import option_fields
-from .layer_styling import style_loaded_layer
+from .core.parallel.pool import check_workers
+from .core.tiling.tiles import MAX_TILE_SIZE, check_tile_size
+from .geopackage_destination import GeoPackageDestination
+from .layer_styling import loaded_run, style_loaded_layer
 from .signals import stop_on_sigterm
 from .resource_paths import LEVEL_STYLE, POINTS_STYLE
 
@@ -57,9 +59,12 @@ class HierarchicalTin(AhtAlgorithm):
 
     # The engine's options (core/options.py) by parameter name; the constants above name the same.
     OPTIONS = {f.metadata["qgis"]: f for f in option_fields()}
-    # A core message naming an option, a tile size or workers names the parameter instead.
-    CORE_NAMES = {**{f.name: f.metadata["qgis"] for f in option_fields()}, "tolerances": TOLERANCES,
-                  "tile size": TILE_SIZE, "workers": WORKERS}
+    # A core message naming an option, a tile size or workers names the dialog's label and the
+    # parameter instead ("percent: ..." -> "Percentage of the triangle's largest error (PERCENT): ...").
+    CORE_NAMES = {**{f.name: f"{f.metadata['label'].split(':')[0].split(' (')[0]} ({f.metadata['qgis']})"
+                     for f in option_fields()},
+                  "tolerances": f"Tolerances ({TOLERANCES})", "tile size": f"Tile size ({TILE_SIZE})",
+                  "workers": f"Worker processes ({WORKERS})"}
 
     def name(self):
         return "hierarchicaltin"
@@ -91,8 +96,8 @@ class HierarchicalTin(AhtAlgorithm):
             optional=QgsApplication.platform() == "qgis_process"))
         self.addParameter(QgsProcessingParameterString(
             self.TOLERANCES, self.tr("Tolerances (m), coarsest level first, separated by commas, semicolons or "
-                                     "spaces"),
-            defaultValue="80,40,20,10"))
+                                     "spaces; auto: from the DEM's relief"),
+            defaultValue="auto"))
         # The engine's options, as core/options.py names, explains and bounds them; all but the
         # method are advanced.
         advanced = [self.option_parameter(f) for f in option_fields()]
@@ -109,8 +114,10 @@ class HierarchicalTin(AhtAlgorithm):
             parameter.setFlags(parameter.flags() | ADVANCED)
             self.addParameter(parameter)
 
-        self.addParameter(QgsProcessingParameterFileDestination(
-            self.OUTPUT, self.tr("Hierarchical TIN"), fileFilter=self.tr("GeoPackage (*.gpkg *.GPKG)")))
+        # A vector destination, as QGIS's own algorithms have, so that QGIS decides what loads: the
+        # dialog's "Open output file after running algorithm", the batch interface's "Load layers on
+        # completion", processing.runAndLoadResults() (destination_project).
+        self.addParameter(GeoPackageDestination(self.OUTPUT, self.tr("Hierarchical TIN"), type=POLYGON_SOURCE))
         self.addOutput(QgsProcessingOutputNumber(self.LEVELS, self.tr("Number of levels")))
         # For models: the layer users most often chain onto (the file itself is OUTPUT).
         self.addOutput(QgsProcessingOutputVectorLayer(self.FINEST, self.tr("Finest level")))
@@ -159,6 +166,10 @@ class HierarchicalTin(AhtAlgorithm):
         band = parameters.get(self.BAND)
         if not self.is_whole_number(band):
             return False, self.tr("BAND: expected a whole number such as 1, got {!r}").format(band)
+        for name in (self.TILE_SIZE, self.WORKERS, self.CELL):
+            refused = self.whole_refusal(name, parameters.get(name))
+            if refused:
+                return False, refused
         ok, message = super().checkParameterValues(parameters, context)
         if not ok:
             for definition in self.parameterDefinitions():
@@ -193,16 +204,52 @@ class HierarchicalTin(AhtAlgorithm):
                 name, ", ".join(map(str, range(len(options)))), listed, value)
         return None
 
+    def whole_refusal(self, name, value):
+        """Why `value` is refused for the whole-number parameter `name` (TILE_SIZE, WORKERS, CELL), the
+        core's message; None if it is not. QGIS would round 1.5 to 2 without a word, and turn a number
+        beyond its int (2147483647) into 0: no tiles, one worker per core, a cell chosen from the DEM."""
+        if value is None or not isinstance(value, (bool, int, float, str)):
+            return None  # left out (the default), or what QGIS evaluates itself (an expression)
+        number = self.whole_number(value)
+        given = value if number is None else number
+        try:
+            if name == self.TILE_SIZE and given != 0:
+                check_tile_size(given)
+            elif name == self.WORKERS:
+                check_workers(given)
+            elif name == self.CELL:
+                Options(cell=given)
+                if number is not None and number > MAX_TILE_SIZE:
+                    raise InputError(f"cell: expected 0 (chosen from the DEM) or a whole number of posts >= 2, at "
+                                     f"most {MAX_TILE_SIZE}, got {value!r}")
+        except InputError as error:
+            return named(error, self.CORE_NAMES)
+        return None
+
     @staticmethod
-    def is_whole_number(value):
-        """QGIS rounds 1.5 to band 2 and reads "abc" as band 1: only whole numbers are bands."""
+    def whole_number(value):
+        """`value` as an int when it is a whole number (2, 2.0, "2", " 2 ", "2.0"), else None."""
         if isinstance(value, bool):
-            return False
+            return None
         if isinstance(value, int):
-            return True
-        if isinstance(value, float):
-            return value.is_integer()
-        return isinstance(value, str) and value.strip().isdigit()
+            return value
+        if isinstance(value, str):
+            text = value.strip()
+            try:
+                return int(text)
+            except ValueError:
+                try:
+                    value = float(text)
+                except ValueError:
+                    return None
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
+        return None
+
+    @classmethod
+    def is_whole_number(cls, value):
+        """QGIS rounds 1.5 to band 2 and reads "abc" as band 1: only whole numbers are bands."""
+        return cls.whole_number(value) is not None
 
     def processAlgorithm(self, parameters, context, feedback):  # noqa: N802 - QGIS API
         # Everything cheap is checked before the DEM is read: here what only QGIS knows, the rest
@@ -221,29 +268,27 @@ class HierarchicalTin(AhtAlgorithm):
         given = parameters.get(self.TOLERANCES)
         if not isinstance(given, (list, tuple)):  # processing.run() may pass a list of numbers
             given = self.parameterAsString(parameters, self.TOLERANCES, context)
-        output = self.parameterAsFileOutput(parameters, self.OUTPUT, context)
+        output = self.parameterAsOutputLayer(parameters, self.OUTPUT, context)  # a temporary output: a new .gpkg
+        project = self.destination_project(context, output)
         with core_errors(self.tr, names=self.CORE_NAMES):
-            tolerances = parse_tolerances(given)
-            feedback.pushInfo(self.tr("Tolerances read as {} (m): {} level{}").format(
-                ", ".join(f"{t:g}" for t in tolerances), len(tolerances), "" if len(tolerances) == 1 else "s"))
             options = Options(**{f.name: self.option_value(parameters, f, context) for f in option_fields()})
             try:
                 stop_on_sigterm(feedback)
-                made = run(dataset, output, tolerances, options, band=band,
+                made = run(dataset, output, given, options, band=band,
                            tile_size=self.parameterAsInt(parameters, self.TILE_SIZE, context),
                            workers=self.parameterAsInt(parameters, self.WORKERS, context),
                            progress=lambda fraction: feedback.setProgress(100.0 * fraction),
-                           is_cancelled=feedback.isCanceled, log=feedback.pushDebugInfo,
-                           on_stage=self.stage_text(feedback), on_level=self.level_done(feedback, tolerances),
+                           is_cancelled=feedback.isCanceled, log=feedback.pushDebugInfo, on_info=feedback.pushInfo,
+                           on_stage=self.stage_text(feedback), on_level=self.level_done(feedback),
                            on_warning=feedback.pushWarning)
             finally:
                 stop_on_sigterm(None)
         hierarchy = made.hierarchy
         self.report_levels(hierarchy, options.caps(len(hierarchy.levels)), feedback)
 
-        project = self.destination_project(parameters)
         if project is not None:
-            self.load_on_completion(output, hierarchy, context, project, self.layer_stem(parameters, layer, output))
+            self.load_on_completion(output, hierarchy, context, project, self.layer_stem(parameters, layer, output),
+                                    layer.name())
         return {self.OUTPUT: output, self.LEVELS: len(hierarchy.levels),
                 self.FINEST: f"{output}|layername=level_{len(hierarchy.levels)}"}
 
@@ -261,14 +306,22 @@ class HierarchicalTin(AhtAlgorithm):
                 feedback.setProgressText(self.tr("Writing the GeoPackage"))
         return stage
 
-    def destination_project(self, parameters):
-        """The project the user asked the output to be loaded into, or None: QGIS's rule, as its
-        dialog ("Open output file after running algorithm") and batch interface ("Load layers on
-        completion") set it, and as models leave it unset for intermediate outputs."""
-        value = parameters.get(self.OUTPUT)
-        if isinstance(value, QgsProcessingOutputLayerDefinition):
-            return value.destinationProject
-        return None
+    def destination_project(self, context, output):
+        """The project QGIS is to load the output into, or None.
+
+        QGIS decides, as for its own algorithms: parameterAsOutputLayer() registered the file as a
+        layer to load when the destination asked for it (the dialog's "Open output file after running
+        algorithm", the batch interface's "Load layers on completion", processing.runAndLoadResults(),
+        a model's final output; not an intermediate output, not qgis_process). That one layer would be
+        the whole file: it is withdrawn now, so that a failed run loads nothing, and load_on_completion
+        registers one layer per table once the file is written."""
+        if not context.willLoadLayerOnCompletion(output):
+            return None
+        project = context.layerToLoadOnCompletionDetails(output).project
+        layers = context.layersToLoadOnCompletion()
+        del layers[output]
+        context.setLayersToLoadOnCompletion(layers)
+        return project
 
     def layer_stem(self, parameters, dem_layer, output):
         """Layer names start with the file's name, or the DEM's when the file is a temporary one."""
@@ -290,10 +343,11 @@ class HierarchicalTin(AhtAlgorithm):
             source = QgsProviderRegistry.instance().decodeUri("gdal", source).get("path") or source
         return source
 
-    def level_done(self, feedback, tolerances):
+    def level_done(self, feedback):
+        """As each level ends, that it did (its figures come once, at the end: report_levels)."""
         def done(number, summary):
-            feedback.pushInfo(self.tr("Level {} of {} done: {:,} triangles, largest error {:.2f} m, {} passes").format(
-                number, len(tolerances), summary["triangles"], summary["error"], summary["passes"]))
+            feedback.pushInfo(self.tr("Level {} of {} done: {} split passes").format(
+                number, summary["count"], summary["passes"]))
         return done
 
     def report_levels(self, hierarchy, max_triangles, feedback):
@@ -301,31 +355,34 @@ class HierarchicalTin(AhtAlgorithm):
             if level.met:
                 outcome = self.tr("tolerance met")
             else:
-                outcome = self.tr("capped at {} triangles: the tolerance is missed by {:.2f} m").format(
+                outcome = self.tr("capped at {:,} triangles: the tolerance is missed by {:.2f} m").format(
                     max_triangles[number - 1], level.error - level.tolerance)
             feedback.pushInfo(self.tr(
-                "Level {}: tolerance {:g} m, {} triangles, largest error {:.2f} m, RMSE {:.2f} m, {}").format(
-                number, level.tolerance, level.n_triangles, level.error, level.rmse, outcome))
+                "Level {}: tolerance {:g} m, {:,} triangles, {:,} points, largest error {:.2f} m, RMSE {:.2f} m, "
+                "{}").format(number, level.tolerance, level.n_triangles, level.n_points, level.error, level.rmse,
+                             outcome))
 
-    def load_on_completion(self, output, hierarchy, context, project, stem):
+    def load_on_completion(self, output, hierarchy, context, project, stem, group):
         """Asks QGIS to add the level and points layers and the levels table to `project` once the
-        run has finished."""
+        run has finished, in the group `group` (the DEM's name), in this order: points, levels
+        from coarse to fine, the levels table."""
         count = len(hierarchy.levels)
         template = LEVEL_STYLE.read_text(encoding="utf-8") if LEVEL_STYLE.is_file() else None
-        layers = [(f"level_{number}", self.tr("{} level {} ({:g} m)").format(stem, number, level.tolerance),
-                   template and level_style(template, level.tolerance), number == count, number)
-                  for number, level in enumerate(hierarchy.levels, start=1)]
         # Only the finest level starts visible: the levels overlap, and the points of every level at
         # once hide the triangles.
         points_style = POINTS_STYLE.read_text(encoding="utf-8") if POINTS_STYLE.is_file() else None
-        layers.append(("points", self.tr("{} points").format(stem), points_style, False, count + 1))
-        layers.append(("levels", self.tr("{} levels").format(stem), None, True, count + 2))
-        for table, name, style, visible, sort_key in layers:
+        layers = [("points", self.tr("{} points").format(stem), points_style, False)]
+        layers += [(f"level_{number}", self.tr("{} level {} ({:g} m)").format(stem, number, level.tolerance),
+                    template and level_style(template, level.tolerance), number == count)
+                   for number, level in enumerate(hierarchy.levels, start=1)]
+        layers.append(("levels", self.tr("{} levels").format(stem), None, True))
+        run = loaded_run(group)
+        for order, (table, name, style, visible) in enumerate(layers):
             details = QgsProcessingContext.LayerDetails(
                 name, project, self.OUTPUT, QgsProcessingUtils.LayerHint.Vector)
             details.forceName = True  # otherwise "use file name as layer name" gives every level the same name
-            if hasattr(QgsProcessingContext.LayerDetails, "groupName"):  # newer QGIS: group and order them
-                details.groupName = stem
-                details.layerSortKey = sort_key
-            details.setPostProcessor(style_loaded_layer(style, visible))
+            if hasattr(QgsProcessingContext.LayerDetails, "groupName"):  # newer QGIS groups them itself
+                details.groupName = group
+                details.layerSortKey = order
+            details.setPostProcessor(style_loaded_layer(style, visible, run, order))
             context.addLayerToLoadOnCompletion(f"{output}|layername={table}", details)

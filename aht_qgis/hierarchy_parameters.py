@@ -1,7 +1,10 @@
 # SPDX-License-Identifier: GPL-2.0-or-later
 """What the algorithms that use a hierarchy share: its file, its level, its CRS."""
-from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingException, QgsProcessingParameterFile,
-                       QgsProcessingParameterNumber)
+import os
+
+from qgis.core import (QgsCoordinateReferenceSystem, QgsMapLayer, QgsProcessingException,
+                       QgsProcessingParameterNumber, QgsProcessingParameterVectorLayer, QgsProcessingUtils,
+                       QgsProviderRegistry)
 
 from .algorithm import AhtAlgorithm, core_errors
 from .compat import INTEGER
@@ -22,9 +25,24 @@ class HierarchyAlgorithm(AhtAlgorithm):
     def groupId(self):  # noqa: N802 - QGIS API
         return "hierarchy"
 
+    def checkParameterValues(self, parameters, context):  # noqa: N802 - QGIS API
+        """QGIS refuses a file it cannot load as a layer with no reason given: say why it is no
+        hierarchy, as the run would."""
+        ok, message = super().checkParameterValues(parameters, context)
+        hierarchy = self.parameterDefinition(HIERARCHY)
+        if not ok and not hierarchy.checkValueIsAcceptable(parameters.get(HIERARCHY), context):
+            try:
+                opened(self, parameters, context)
+            except QgsProcessingException as error:
+                return False, str(error)
+        return ok, message
+
 
 def hierarchy_parameter(tr):
-    return QgsProcessingParameterFile(HIERARCHY, tr("Hierarchy (GeoPackage written by aht)"), extension="gpkg")
+    """A layer parameter, so that the dialog offers the loaded layers of a hierarchy (level_N, points)
+    beside a file browser; a path works as before (qgis_process HIERARCHY=tin.gpkg)."""
+    return QgsProcessingParameterVectorLayer(
+        HIERARCHY, tr("Hierarchy (GeoPackage written by aht, or one of its loaded layers)"))
 
 
 def level_parameter(tr, by_area=False):
@@ -35,9 +53,24 @@ def level_parameter(tr, by_area=False):
 
 def opened(algorithm, parameters, context):
     """The hierarchy of HIERARCHY, or QgsProcessingException saying why the file is not one."""
-    path = algorithm.parameterAsFile(parameters, HIERARCHY, context)
     with core_errors(algorithm.tr, HIERARCHY):
-        return open_hierarchy(path)
+        return open_hierarchy(hierarchy_path(parameters.get(HIERARCHY), context))
+
+
+def hierarchy_path(value, context):
+    """The file of HIERARCHY: a path as given (the core then says what is wrong with it), else the
+    GeoPackage of a layer (a loaded level_N layer, by id or name, or a layer object)."""
+    if isinstance(value, str) and value and not isinstance(value, QgsMapLayer):
+        path = value.split("|")[0]
+        if os.path.exists(path) or os.sep in path or path.lower().endswith(".gpkg"):
+            return path
+    layer = value
+    if not isinstance(layer, QgsMapLayer):
+        layer = QgsProcessingUtils.mapLayerFromString(str(value or ""), context)
+    if layer is None:
+        return str(value or "")  # the core's message: no such file
+    parts = QgsProviderRegistry.instance().decodeUri(layer.providerType(), layer.source())
+    return parts.get("path") or layer.source().split("|")[0]
 
 
 def level_of(algorithm, parameters, context, stored, by_area=False):

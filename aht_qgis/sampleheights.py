@@ -92,7 +92,19 @@ class SampleHeights(HierarchyAlgorithm):
             out.setAttributes([attributes[j] for j in kept] + [z[i] if inside else None,
                                                                first + tri[i] if inside else None])
             sink.addFeature(out, QgsFeatureSink.FastInsert)
+        self.name_output(dest, parameters, context, level)
         outside = int((found.triangle < 0).sum())
         feedback.pushInfo(self.tr("{:,} points sampled on level {}; {:,} outside the TIN got NULL").format(
             len(features) - outside, level, outside))
         return {self.OUTPUT: dest}
+
+    def name_output(self, dest, parameters, context, level):
+        """The loaded points are named after the layer they were sampled from."""
+        if not context.willLoadLayerOnCompletion(dest):
+            return
+        layer = self.parameterAsVectorLayer(parameters, self.INPUT, context)  # a file path opens as a layer too
+        if layer is None:
+            return
+        details = context.layerToLoadOnCompletionDetails(dest)
+        details.name = self.tr("{} with heights (level {})").format(layer.name(), level)
+        details.forceName = True

@@ -3,6 +3,8 @@
 
 and the uses of a hierarchy: python3 -m core extract | sample | export HIERARCHY ... (tools/commands.py)"""
 import argparse
+import difflib
+import os
 import signal
 import sys
 import time
@@ -17,6 +19,8 @@ def main(argv=None):
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv and argv[0] in COMMANDS:
         return _command(argv)
+    if argv and _mistyped_command(argv[0]):
+        return 2
     args = parser().parse_args(argv)
 
     cancel = _CtrlC()
@@ -29,7 +33,8 @@ def main(argv=None):
         with cancel:
             made = run(args.dem, args.output, args.tolerances, options, band=args.band, tile_size=args.tile_size,
                        workers=args.workers, scheduler=args.scheduler or None, progress=show.progress,
-                       is_cancelled=cancel, log=show.log, on_stage=lambda stage, **_: show.stage(stages[stage]),
+                       is_cancelled=cancel, log=show.log, on_info=show.log,
+                       on_stage=lambda stage, **_: show.stage(stages[stage]),
                        on_warning=lambda message: show.log(f"warning: {message}"))
         show.done()
     except InputError as e:
@@ -62,7 +67,8 @@ def parser():
     parser.add_argument("dem", help="a raster GDAL reads: GeoTIFF, DTED, SRTM .hgt, USGS .dem, ASCII grid, VRT...")
     parser.add_argument("output", help="the GeoPackage to write (.gpkg); an existing file is replaced")
     parser.add_argument("--tolerances", required=True,
-                        help="decreasing heights, one per level, coarsest first, e.g. 80,40,20,10")
+                        help="decreasing heights, one per level, coarsest first, e.g. 80,40,20,10; or auto: a "
+                             "halving series from the DEM's relief down to its heights' precision")
     parser.add_argument("--band", type=int, default=1, help="raster band (default 1)")
     add_option_flags(parser)
     parser.add_argument("--paper", action="store_true",
@@ -93,14 +99,33 @@ def add_option_flags(parser):
 
 
 def _report(h, options, output):
+    """The levels as a table, with units; then where they were written."""
     caps = options.caps(len(h.levels))
+    rows = [("level", "tolerance (m)", "triangles", "points", "largest error (m)", "RMSE (m)", "tolerance met")]
     for k, level in enumerate(h.levels, 1):
-        print(f"level {k}: tolerance {level.tolerance:g}, {level.n_triangles} triangles, "
-              f"{level.n_points} points, error reached {level.error:.6g}, rmse {level.rmse:.4g}"
-              + ("" if level.met else f"; capped at {caps[k - 1]} triangles: the tolerance {level.tolerance:g} "
-                                      f"is missed by {level.error - level.tolerance:.4g}"))
+        met = "yes" if level.met else (f"no: capped at {caps[k - 1]:,} triangles, missed by "
+                                       f"{level.error - level.tolerance:.2f} m")
+        rows.append((str(k), f"{level.tolerance:g}", f"{level.n_triangles:,}", f"{level.n_points:,}",
+                     f"{level.error:.2f}", f"{level.rmse:.2f}", met))
+    widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]) - 1)]
+    for row in rows:
+        print("  ".join(cell.rjust(width) for cell, width in zip(row, widths)) + "  " + row[-1])
     print(f"wrote {output}")
     return 0
+
+
+def _mistyped_command(word):
+    """A first word that is no file and reads like a command ("exprt"): say so, rather than call
+    it a DEM that is not there."""
+    if os.path.exists(word) or word.startswith("-") or os.sep in word or "." in word:
+        return False
+    close = difflib.get_close_matches(word, COMMANDS, n=1, cutoff=0.6)
+    if not close:
+        return False
+    print(f"error: unknown command {word!r}: did you mean {close[0]!r}? The commands are "
+          f"{', '.join(COMMANDS)} (python3 -m core COMMAND --help); to triangulate a DEM: "
+          "python3 -m core DEM OUT.gpkg --tolerances 80,40,20,10", file=sys.stderr)
+    return True
 
 
 def _command(argv):

@@ -193,6 +193,48 @@ def _heights(rb, part, name, band, nodata, warnings):
     return z, valid
 
 
+# Posts a side that relief() reads at most: a sample of the whole DEM, the same whatever reads it.
+RELIEF_SAMPLE = 1024
+
+
+@dataclass(frozen=True)
+class Relief:
+    """The heights' range and how finely they are written, from a sample of the DEM."""
+
+    z_min: float
+    z_max: float
+    step: float  # the smallest difference between heights: 1 for whole-number bands (times their scale)
+
+    @property
+    def height(self):
+        return self.z_max - self.z_min
+
+
+def relief(path, band=1):
+    """The DEM's relief from an evenly spread sample of at most RELIEF_SAMPLE posts a side (GDAL's
+    nearest-post decimation), valid posts only; read_dem(header_only=True) must have accepted it."""
+    ds = gdal.OpenEx(os.fspath(path), gdal.OF_RASTER)
+    rb = ds.GetRasterBand(band)
+    w, h = min(ds.RasterXSize, RELIEF_SAMPLE), min(ds.RasterYSize, RELIEF_SAMPLE)
+    raw, message = _quietly(lambda: rb.ReadAsArray(buf_xsize=w, buf_ysize=h))
+    if raw is None:
+        raise InputError(f"{os.path.basename(path)}: GDAL could not read band {band} ({message or 'read error'})")
+    valid = _not_nodata(raw, rb.GetNoDataValue())
+    z = raw.astype(np.float64)
+    scale, offset = rb.GetScale() or 1.0, rb.GetOffset() or 0.0
+    z = z * scale + offset
+    valid &= np.isfinite(z)
+    if not valid.any():
+        raise InputError(f"{os.path.basename(path)}: every sampled post of band {band} is nodata: expected heights")
+    z = z[valid]
+    if raw.dtype.kind in "iu":
+        step = abs(scale)
+    else:  # written finer than centimetres or not, no DEM is that precise
+        diffs = np.diff(np.unique(z))
+        step = max(float(diffs.min()) if len(diffs) else 0.01, 0.01)
+    return Relief(float(z.min()), float(z.max()), step)
+
+
 def _quietly(fn, *args):
     """Call GDAL without printing and without raising, whatever the host's exception setting."""
     gdal.PushErrorHandler("CPLQuietErrorHandler")

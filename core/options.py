@@ -54,6 +54,26 @@ def parse_tolerances(text):
     return tuple(values)
 
 
+AUTOMATIC = "auto"
+# The automatic series: at most this many levels, from relief / 8 down to twice the heights' step.
+AUTO_LEVELS, AUTO_COARSEST, AUTO_FINEST = 8, 1 / 8, 2.0
+
+
+def is_automatic(tolerances):
+    return isinstance(tolerances, str) and tolerances.strip().lower() == AUTOMATIC
+
+
+def automatic_tolerances(relief, step):
+    """Tolerances for a DEM of `relief` (its height range) with heights written in steps of `step`:
+    powers of two halving from the largest at most relief / 8 (level 1 then splits its start
+    everywhere but on plains), down to no less than twice the step (the data's own precision),
+    AUTO_LEVELS at most."""
+    finest = AUTO_FINEST * step
+    first = 2.0 ** math.floor(math.log2(max(relief * AUTO_COARSEST, finest)))
+    series = [first / 2 ** k for k in range(AUTO_LEVELS) if first / 2 ** k >= finest]
+    return tuple(series) or (first,)
+
+
 def parse_caps(value, n_levels=None):
     """max_triangles: 0 (no cap), one whole number for every level, or one per level, as numbers or
     text ('300, 1000, 3000') -> a tuple of n_levels whole numbers (0: that level has no cap).

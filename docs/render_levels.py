@@ -3,13 +3,15 @@
 
     /usr/bin/python3 docs/render_levels.py TIN.gpkg docs/levels.png [--dem DEM.tif] [--levels 1,2,3]
 
-Each level is drawn with its own style (the one aht stored in the GeoPackage, or resources/level.qml),
-over a hillshade of --dem when given. Geographic data is drawn in its UTM zone so that the map is
-not stretched east-west. The README's picture is made by:
+Each level is drawn with its default style, the one aht stored in the GeoPackage and QGIS applies
+when it opens the layer (the terrain: its triangles coloured by height); the classes' colours are
+shown under the maps. --dem shades the maps with a
+hillshade of the DEM, multiplied over them (QGIS does not: it is not part of the style).
+Geographic data is drawn in its UTM zone so that the map is not stretched east-west. The README's
+picture is made by:
 
     make demo
-    /usr/bin/python3 docs/render_levels.py build/demo/mount_washington_tin.gpkg docs/levels.png \\
-        --dem resources/mount_washington_srtm3.tif
+    /usr/bin/python3 docs/render_levels.py build/demo/mount_washington_tin.gpkg docs/levels.png
 """
 import argparse
 import os
@@ -21,9 +23,11 @@ from qgis.core import (  # noqa: E402 - Qt must see QT_QPA_PLATFORM first
     QgsApplication,
     QgsCoordinateReferenceSystem,
     QgsCoordinateTransform,
+    QgsGraduatedSymbolRenderer,
     QgsHillshadeRenderer,
     QgsMapRendererParallelJob,
     QgsMapSettings,
+    QgsPainting,
     QgsProject,
     QgsRasterDataProvider,
     QgsRasterLayer,
@@ -35,6 +39,7 @@ from qgis.PyQt.QtGui import QColor, QFont, QImage, QPainter  # noqa: E402
 LEVEL_STYLE = Path(__file__).resolve().parent.parent / "resources" / "level.qml"
 TITLE_HEIGHT = 44  # pixels above each map for its caption
 GAP = 12  # pixels between maps
+LEGEND_HEIGHT = 44  # pixels under the maps for the colours of the height classes
 
 
 def level_rows(gpkg):
@@ -94,11 +99,34 @@ def render(layers, crs, extent, width):
     return job.renderedImage()
 
 
+def draw_legend(painter, renderer, top, width):
+    """The renderer's classes as a bar of their colours across the sheet, their bounds under it."""
+    ranges = renderer.ranges()
+    left, bar = width // 6, width * 2 // 3
+    step = bar / len(ranges)
+    painter.setFont(QFont("DejaVu Sans", 9))
+    title = "the classes of the default style: height of each triangle's highest corner, m"
+    if renderer.classAttribute() != "z_max($geometry)":
+        title = f"the classes of the default style: {renderer.classAttribute()}"
+    painter.drawText(left, top + 2, bar, 16, Qt.AlignHCenter, title)
+    every = max(1, round(len(ranges) * 34 / bar))  # a label at least 34 pixels from the next
+    for i, r in enumerate(ranges):
+        x = left + round(i * step)
+        painter.fillRect(x, top + 19, left + round((i + 1) * step) - x, 10, r.symbol().color())
+        if i % every == 0:
+            painter.drawText(x - 30, top + 30, 60, 14, Qt.AlignHCenter, f"{r.lowerValue():g}")
+    painter.setPen(QColor(120, 120, 120))
+    painter.drawRect(left, top + 19, bar, 10)
+    painter.setPen(QColor("black"))
+    if len(ranges) % every == 0:
+        painter.drawText(left + bar - 30, top + 30, 60, 14, Qt.AlignHCenter, f"{ranges[-1].upperValue():g}")
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("gpkg", type=Path)
     parser.add_argument("png", type=Path)
-    parser.add_argument("--dem", type=Path, help="draw the levels over a hillshade of this DEM")
+    parser.add_argument("--dem", type=Path, help="shade the maps with a hillshade of this DEM (multiplied)")
     parser.add_argument("--levels", help="comma-separated level numbers (default: all)")
     parser.add_argument("--width", type=int, default=380, help="width of each map in pixels")
     args = parser.parse_args()
@@ -111,14 +139,18 @@ def main():
             wanted = {int(k) for k in args.levels.split(",")}
             rows = [row for row in rows if row[0] in wanted]
         layers = [level_layer(args.gpkg, row[0]) for row in rows]
-        background = [hillshade(args.dem)] if args.dem else []
+        shading = []
+        if args.dem:
+            shading = [hillshade(args.dem)]
+            shading[0].setBlendMode(QgsPainting.getCompositionMode(QgsPainting.BlendMultiply))
         crs = map_crs(layers[0])
         extent = QgsCoordinateTransform(layers[0].crs(), crs, QgsProject.instance()).transformBoundingBox(
             layers[0].extent())
         extent.scale(1.02)
-        maps = [render([layer] + background, crs, extent, args.width) for layer in layers]
+        maps = [render(shading + [layer], crs, extent, args.width) for layer in layers]
 
-        height = TITLE_HEIGHT + max(image.height() for image in maps)
+        legend = LEGEND_HEIGHT if isinstance(layers[-1].renderer(), QgsGraduatedSymbolRenderer) else 0
+        height = TITLE_HEIGHT + max(image.height() for image in maps) + legend
         sheet = QImage(len(maps) * args.width + (len(maps) - 1) * GAP, height, QImage.Format_ARGB32)
         sheet.fill(QColor("white"))
         painter = QPainter(sheet)
@@ -131,6 +163,8 @@ def main():
             painter.drawText(left, 23, args.width, 18, Qt.AlignHCenter,
                              f"{triangles} triangles, largest error {error:.1f} m")
             painter.drawImage(left, TITLE_HEIGHT, image)
+        if legend:
+            draw_legend(painter, layers[-1].renderer(), height - legend, sheet.width())
         painter.end()
         # Opaque RGB and the strongest PNG compression (quality 0): a smaller file for the repository.
         if not sheet.convertToFormat(QImage.Format_RGB32).save(str(args.png), "PNG", 0):

@@ -1,9 +1,10 @@
 <!DOCTYPE qgis PUBLIC 'http://mrcc.com/qgis.dtd' 'SYSTEM'>
 <!-- SPDX-License-Identifier: GPL-2.0-or-later -->
-<!-- The level style, written by QGIS 3.22 itself: a graduated renderer on max_error, plain fills (fast to
-     draw) from pale yellow to dark red. Its class bounds are fractions of the level's tolerance (a quarter,
-     a half, three quarters, all of it, and above it for a capped level): core/styles.py scales them and
-     writes the labels for each level when the GeoPackage is written. -->
+<!-- The error classes, a level's second style (the default is level_terrain.qml), written by QGIS 3.22
+     itself: a graduated renderer on max_error, plain fills from pale yellow to dark red. Its class bounds
+     are fractions of the level's tolerance (a quarter, a half, three quarters, all of it, and above it for
+     a capped level): core/geopackage/styles.py scales them and writes the labels for each level when the
+     GeoPackage is written, and leaves the class above out on a level that holds its tolerance. -->
 <qgis styleCategories="Symbology" version="3.22.16-Białowieża">
   <renderer-v2 attr="max_error" referencescale="-1" forceraster="0" graduatedMethod="GraduatedColor" enableorderby="0" type="graduatedSymbol" symbollevels="0">
     <ranges>
@@ -14,7 +15,7 @@
       <range label="1.0-1000000000.0" symbol="4" upper="1000000000.000000000000000" lower="1.000000000000000" render="true"/>
     </ranges>
     <symbols>
-      <symbol force_rhr="0" name="0" type="fill" alpha="1" clip_to_extent="1">
+      <symbol force_rhr="0" name="0" type="fill" alpha="1" clip_to_extent="0">
         <data_defined_properties>
           <Option type="Map">
             <Option value="" name="name" type="QString"/>
@@ -56,7 +57,7 @@
           </data_defined_properties>
         </layer>
       </symbol>
-      <symbol force_rhr="0" name="1" type="fill" alpha="1" clip_to_extent="1">
+      <symbol force_rhr="0" name="1" type="fill" alpha="1" clip_to_extent="0">
         <data_defined_properties>
           <Option type="Map">
             <Option value="" name="name" type="QString"/>
@@ -98,7 +99,7 @@
           </data_defined_properties>
         </layer>
       </symbol>
-      <symbol force_rhr="0" name="2" type="fill" alpha="1" clip_to_extent="1">
+      <symbol force_rhr="0" name="2" type="fill" alpha="1" clip_to_extent="0">
         <data_defined_properties>
           <Option type="Map">
             <Option value="" name="name" type="QString"/>
@@ -140,7 +141,7 @@
           </data_defined_properties>
         </layer>
       </symbol>
-      <symbol force_rhr="0" name="3" type="fill" alpha="1" clip_to_extent="1">
+      <symbol force_rhr="0" name="3" type="fill" alpha="1" clip_to_extent="0">
         <data_defined_properties>
           <Option type="Map">
             <Option value="" name="name" type="QString"/>
@@ -182,7 +183,7 @@
           </data_defined_properties>
         </layer>
       </symbol>
-      <symbol force_rhr="0" name="4" type="fill" alpha="1" clip_to_extent="1">
+      <symbol force_rhr="0" name="4" type="fill" alpha="1" clip_to_extent="0">
         <data_defined_properties>
           <Option type="Map">
             <Option value="" name="name" type="QString"/>

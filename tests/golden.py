@@ -25,20 +25,20 @@ GOLDEN_CASES = {
     "untiled_2_workers": ("N47E011.hgt", (420, 300, 300, 260), ["--workers", "2"]),
 }
 
-# The data digests, recorded on 9a70545 (whose full digests, styles included, equal those of the code
-# before the reorganisation, 9d08c25).
+# The data digests, recorded on 5439de0 (= 9a70545's code, whose full digests, styles included, equal
+# those of the code before the reorganisation, 9d08c25).
 GOLDEN = {
-    "default_N44W072": "1ad578b5c98bd127",
-    "default_alps_voids": "2f1a35541c52ea28",
-    "defloriani_alps": "532a73d23d201ddd",
-    "helens_cell12": "ba0a549ec4196ba6",
-    "paper_alps_voids": "f859aadeb263fc2f",
-    "percent_usual_capped": "546d3259cadae963",
-    "rectangle_noflips": "f0018177e50180df",
-    "tiled_alps": "947c3f878c4ce55d",
-    "tiled_alps_2_workers": "947c3f878c4ce55d",
-    "tiled_paper_helens": "ebe31f508228ef19",
-    "untiled_2_workers": "2f1a35541c52ea28",
+    "default_N44W072": "1e22e35f2054df93",
+    "default_alps_voids": "be17a75e689b0fcf",
+    "defloriani_alps": "a2d591b8ad82b326",
+    "helens_cell12": "021a7f9c1a294050",
+    "paper_alps_voids": "ea2b8c053aba30e0",
+    "percent_usual_capped": "22397505a1ce0a6f",
+    "rectangle_noflips": "f13585ad093393dd",
+    "tiled_alps": "59802bc5e9b3a7b7",
+    "tiled_alps_2_workers": "59802bc5e9b3a7b7",
+    "tiled_paper_helens": "36c45086dd0f068b",
+    "untiled_2_workers": "be17a75e689b0fcf",
 }
 
 
@@ -47,6 +47,8 @@ _TIME_COLUMNS = {"last_change", "update_time", "update_date", "created"}
 # How QGIS shows the layers (styles, field aliases), not what they hold: the desktop issue (30) changes
 # them on purpose; the digests cover the data, tests/core/test_geopackage.py the styles.
 _PRESENTATION = {"layer_styles", "gpkg_data_columns", "gpkg_data_column_constraints", "gpkg_extensions"}
+# Tables with a row per table (its name first): the presentation tables' rows are left out too.
+_LISTS_TABLES = {"gpkg_contents", "gpkg_ogr_contents"}
 
 
 def content_digest(path):
@@ -64,6 +66,8 @@ def content_digest(path):
             select = ", ".join(f'"{c}"' for c in kept)
             order = "rowid" if not table.endswith(("_node", "_parent", "_rowid")) else kept[0]
             for row in con.execute(f'SELECT {select} FROM "{table}" ORDER BY {order}'):
+                if table in _LISTS_TABLES and row[0] in _PRESENTATION:
+                    continue
                 digest.update(repr(row).encode())
     finally:
         con.close()

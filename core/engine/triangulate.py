@@ -67,7 +67,7 @@ def build_hierarchy(z, valid=None, spacing=(1.0, 1.0), tolerances=(10.0,), optio
             raise InputError(
                 f"max_triangles: the start has {start_triangles} triangles (level 1 cannot have fewer): expected "
                 f"0 (no cap) or at least {start_triangles}, got {cap}" + (
-                    f"; a larger cell (cell={cell}) or start='rectangle' starts with fewer" if cell else ""))
+                    f"; a larger grid cell (now {cell} posts) or the rectangle start has fewer" if cell else ""))
     mesh = Mesh(grid, options, is_cancelled, seams=seams, fill_heights=fill_heights)
     mesh.start(points, triangles)
     raw = []

@@ -141,15 +141,20 @@ class Bound:
 
 @dataclass(frozen=True)
 class Copied:
-    """Rows a worker bound into the part file `path` (write_part): copied, then the file removed."""
+    """Rows a worker bound into the part file at `path` (write_part; a RunDirectory's path() in this
+    process): copied, then the file removed. check(): raises unless the file attached is the run's own
+    (RunDirectory.check_open)."""
 
     path: str
+    check: object = None
 
     def insert(self, con, table, columns):
         """Copy the rows: (their number, their extent as one box)."""
         con.execute("COMMIT")  # SQLite refuses ATTACH inside a transaction
         con.execute("ATTACH DATABASE ? AS part", (self.path,))
         try:
+            if self.check is not None:
+                self.check()
             # The very statement SQLite copies as stored records, without decoding them: the part's
             # table is the target's (create_part), no column list, no ORDER BY (it goes in fid order).
             con.execute(f'INSERT INTO "{table}" SELECT * FROM part.rows')
@@ -182,36 +187,36 @@ class PartJob:
     args: tuple
     columns: tuple
     create: str         # the target table's CREATE TABLE, for a part table of the same columns
-    path: str
+    path: object        # safe_output.RunFile: the part file, in the run's directory
 
 
 def write_part(job, is_cancelled):
-    """In a worker: bind the job's rows into a new SQLite file at job.path, with their number and extent."""
-    con = sqlite3.connect(job.path, isolation_level=None)
-    try:
-        con.execute(f"PRAGMA page_size = {PAGE_SIZE}")  # before any table, which fixes it
-        con.execute("PRAGMA journal_mode = OFF")  # a scratch file, removed on any failure
-        con.execute("PRAGMA synchronous = OFF")
-        con.execute(job.create)
-        con.execute("CREATE TABLE extent (rows INTEGER, minx REAL, maxx REAL, miny REAL, maxy REAL)")
-        con.execute("BEGIN")
-        n, extent = 0, [math.inf, -math.inf, math.inf, -math.inf]
-        for values, box in job.rows(*job.source(), *job.args, chunk=_PART_CHUNK):
-            if is_cancelled():
-                raise Cancelled()
-            bind_rows(con, "rows", job.columns, values, len(box))
-            extent = widened(extent, box)  # the writer needs only this: the R*tree is packed from boxes of its own
-            n += len(box)
-        con.execute("INSERT INTO extent VALUES (?, ?, ?, ?, ?)", (n, *map(float, extent)))
-        con.execute("COMMIT")
-    except BaseException:
-        con.close()
+    """In a worker: bind the job's rows into a new SQLite file job.path (made here, in the run's
+    directory, checked to be the run's), with their number and extent; returns job.path."""
+    with job.path.reached() as run:
+        con = sqlite3.connect(run.reserve(job.path.name), isolation_level=None)
         try:
-            os.remove(job.path)
-        except OSError:
-            pass
-        raise
-    con.close()
+            con.execute(f"PRAGMA page_size = {PAGE_SIZE}")  # before any table, which fixes it
+            con.execute("PRAGMA journal_mode = OFF")  # a scratch file, removed on any failure
+            con.execute("PRAGMA synchronous = OFF")
+            con.execute(job.create)
+            con.execute("CREATE TABLE extent (rows INTEGER, minx REAL, maxx REAL, miny REAL, maxy REAL)")
+            con.execute("BEGIN")
+            n, extent = 0, [math.inf, -math.inf, math.inf, -math.inf]
+            for values, box in job.rows(*job.source(), *job.args, chunk=_PART_CHUNK):
+                if is_cancelled():
+                    raise Cancelled()
+                bind_rows(con, "rows", job.columns, values, len(box))
+                extent = widened(extent, box)  # the writer needs only this: the R*tree is packed from boxes of its own
+                n += len(box)
+            con.execute("INSERT INTO extent VALUES (?, ?, ?, ?, ?)", (n, *map(float, extent)))
+            con.execute("COMMIT")
+            run.check_open(job.path.name)  # SQLite opened it by its path: this very file
+        except BaseException:
+            con.close()
+            run.remove(job.path.name)
+            raise
+        con.close()
     return job.path
 
 

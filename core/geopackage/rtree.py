@@ -5,18 +5,18 @@ SQLite inserts into an R*tree one entry at a time (~10 us each, most of a write)
 builds the tree bottom-up instead (Sort-Tile-Recursive), as the statements that fill its three
 shadow tables directly in SQLite's own format, and fill() runs them. With workers, one of them
 packs a table's tree into a file (PackJob) while the writer copies the rows: on the Borneo
-strip the packing was 11.6 s of the 21.3 s the writer's process spent on R*trees.
+strip the packing was 11.6 s of the 21.3 s the writer's process spent on R*trees. The file holds
+numpy arrays only (.npy, read back with allow_pickle=False): nothing in it is ever run.
 """
 import json
 import os
-import pickle
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..dem import post_xy
-from ..errors import Cancelled
-from .parts import split_records, triangle_boxes
+from ..errors import Cancelled, OutputError
+from .parts import triangle_boxes
 
 JSON_PAIRS = 1 << 20
 NODES_PER_STATEMENT = 1 << 11  # 2.5 MB of nodes (SQLite's hold 51 entries, 1228 bytes): a part of the tree at a time
@@ -57,7 +57,7 @@ def fill(con, rtree, statements):
                 con.execute(f'DELETE FROM "{rtree}_{shadow}"')
         if table == "node":
             con.executemany(f'INSERT INTO "{rtree}_node" (nodeno, data) VALUES (?, ?)',
-                            zip(range(first, first + len(data)), data))
+                            zip(range(first, first + len(data)), _blobs(data)))
         else:
             con.execute(f'INSERT INTO "{rtree}_{table}" SELECT key + ?, value FROM json_each(?)', (first, data))
 
@@ -111,7 +111,7 @@ def pack(boxes, node_size, first_id):
             record["cells"]["box"][slot // per_node, slot % per_node] = box[entries[a:b]]
             if t == len(tiers) - 1:
                 record["depth"][0] = len(tiers) - 1
-            yield "node", first[t] + lo, split_records(record)
+            yield "node", first[t] + lo, record.view(np.uint8).reshape(hi - lo, node_size)
             owner[entries[a:b]] = slot // per_node + lo + first[t]
         # Few statements for all the pairs: json_each() is ~4x faster than executemany(); in parts of
         # a million, so that the list and its text stay small.
@@ -121,40 +121,61 @@ def pack(boxes, node_size, first_id):
 
 @dataclass(frozen=True)
 class PackJob:
-    """What a worker packs into the file `path` (write_packed): the tree of source()'s boxes
-    (float32, rtree_box) with the entries first_id, first_id + 1, ..."""
+    """What a worker packs into the file `path` (write_packed; a safe_output.RunFile): the tree of
+    source()'s boxes (float32, rtree_box) with the entries first_id, first_id + 1, ..."""
 
     source: object
     node_size: int
     first_id: int
-    path: str
+    path: object
+
+
+_TABLES = ("node", "rowid", "parent")
 
 
 def write_packed(job, is_cancelled):
-    """In a worker: pack()'s statements for the job, one pickle after another in a new file at job.path."""
-    try:
-        with open(job.path, "wb") as f:
-            for statement in pack(job.source(), job.node_size, job.first_id):
-                if is_cancelled():
-                    raise Cancelled()
-                pickle.dump(statement, f, protocol=pickle.HIGHEST_PROTOCOL)
-    except BaseException:
+    """In a worker: pack()'s statements for the job into a new file job.path (made here, in the run's
+    directory, checked to be the run's): per statement, two .npy arrays: [table number, first key]
+    (int64), then the data as uint8 (the node blobs' rows, or the JSON's ASCII); returns job.path."""
+    with job.path.reached() as run:
         try:
-            os.remove(job.path)
-        except OSError:
-            pass
-        raise
+            with run.create(job.path.name) as f:
+                for table, first, data in pack(job.source(), job.node_size, job.first_id):
+                    if is_cancelled():
+                        raise Cancelled()
+                    np.lib.format.write_array(f, np.array([_TABLES.index(table), first], np.int64),
+                                              allow_pickle=False)
+                    if table != "node":
+                        data = np.frombuffer(data.encode("ascii"), np.uint8)
+                    np.lib.format.write_array(f, data, allow_pickle=False)
+        except BaseException:
+            run.remove(job.path.name)
+            raise
     return job.path
 
 
-def packed(path):
-    """The statements write_packed put in the file at path (one of ours: unpickled as written)."""
-    with open(path, "rb") as f:
-        while True:
-            try:
-                yield pickle.load(f)
-            except EOFError:
-                return
+def packed(f):
+    """The statements write_packed put in the file `f` (open for reading, binary): numpy's arrays,
+    read without unpickling anything, and checked to be what it writes."""
+    size = os.fstat(f.fileno()).st_size
+    while f.tell() < size:
+        try:
+            head = np.load(f, allow_pickle=False)
+            data = np.load(f, allow_pickle=False)
+        except ValueError as e:  # not numpy's file, or one that holds a pickle
+            raise OutputError(f"the R*tree's part file is not the one the run wrote ({e}); "
+                              "nothing was written") from None
+        if (head.shape != (2,) or head.dtype != np.int64 or not 0 <= head[0] < len(_TABLES)
+                or data.dtype != np.uint8 or data.ndim != (2 if head[0] == 0 else 1)):
+            raise OutputError("the R*tree's part file is not the one the run wrote; nothing was written")
+        table, first = _TABLES[int(head[0])], int(head[1])
+        yield table, first, data if table == "node" else data.tobytes().decode("ascii")
+
+
+def _blobs(nodes):
+    """One bytes object per row of the (n, node size) uint8 array."""
+    data, size = nodes.tobytes(), nodes.shape[1]
+    return [data[i:i + size] for i in range(0, len(data), size)]
 
 
 @dataclass(frozen=True)

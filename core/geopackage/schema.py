@@ -15,7 +15,8 @@ from osgeo import gdal, ogr, osr
 
 from ..errors import InputError
 from .parts import GEOMETRY_COLUMN, PAGE_SIZE
-from .styles import level_style
+from .styles import (ERRORS, LEVEL_DISPLAY, LEVEL_FIELDS, POINT_DISPLAY, POINT_FIELDS, TERRAIN, TERRAIN_OUTLINED,
+                     data_columns, level_style, triangle_sides, with_fields, with_outline)
 
 # The core package's folder: metadata.txt and resources/ are beside it (repository or plugin zip).
 _PACKAGE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -46,6 +47,16 @@ _STYLE_FIELDS = (("f_table_catalog", ogr.OFTString, 256), ("f_table_schema", ogr
                  ("styleSLD", ogr.OFTString, 0), ("useAsDefault", ogr.OFTInteger, 0),
                  ("description", ogr.OFTString, 0), ("owner", ogr.OFTString, 30),
                  ("ui", ogr.OFTString, 30), ("update_time", ogr.OFTDateTime, 0))
+
+# The GeoPackage schema extension's tables (GeoPackage 1.2.1, F.9), as its specification writes them.
+_DATA_COLUMNS = ("CREATE TABLE gpkg_data_columns (table_name TEXT NOT NULL, column_name TEXT NOT NULL, name TEXT, "
+                 "title TEXT, description TEXT, mime_type TEXT, constraint_name TEXT, "
+                 "CONSTRAINT pk_gdc PRIMARY KEY (table_name, column_name), "
+                 "CONSTRAINT gdc_tn UNIQUE (table_name, name))")
+_DATA_COLUMN_CONSTRAINTS = ("CREATE TABLE gpkg_data_column_constraints (constraint_name TEXT NOT NULL, "
+                            "constraint_type TEXT NOT NULL, value TEXT, min NUMERIC, min_is_inclusive BOOLEAN, "
+                            "max NUMERIC, max_is_inclusive BOOLEAN, description TEXT, "
+                            "CONSTRAINT gdcc_ntv UNIQUE (constraint_name, constraint_type, value))")
 
 # A large GeoPackage has 64 KiB pages (parts.PAGE_SIZE), as the workers' part files: a sixteenth
 # of the page reads and writes per row. Copying a part's rows took 0.62 us a row, 0.97 with 4 KiB pages;
@@ -95,13 +106,25 @@ def create_schema(path, hierarchy, dem, styles, tile_size):
 
 
 def default_styles():
-    """{layer-name pattern: QML} from resources/level.qml and resources/points.qml, those that exist."""
-    styles = {}
-    for pattern, file in (("level_*", "level.qml"), ("points", "points.qml")):
+    """{layer-name pattern: [(style name, QML)]} from resources/, the default style first: for the levels
+    the terrain (level_terrain.qml), the terrain outlined and the error classes (level.qml), for the
+    points points.qml; those that exist, with the fields' aliases, display precision and display
+    expression (styles.LEVEL_FIELDS, POINT_FIELDS)."""
+    def read(file):
         path = os.path.join(os.path.dirname(_PACKAGE), "resources", file)
         if os.path.isfile(path):
             with open(path, encoding="utf-8") as f:
-                styles[pattern] = f.read()
+                return f.read()
+        return None
+
+    terrain, errors, points = read("level_terrain.qml"), read("level.qml"), read("points.qml")
+    levels = [(TERRAIN, terrain), (TERRAIN_OUTLINED, terrain and with_outline(terrain)), (ERRORS, errors)]
+    styles = {}
+    for pattern, found, fields, display in (("level_*", levels, LEVEL_FIELDS, LEVEL_DISPLAY),
+                                            ("points", [("points", points)], POINT_FIELDS, POINT_DISPLAY)):
+        found = [(name, with_fields(qml, fields, display)) for name, qml in found if qml is not None]
+        if found:
+            styles[pattern] = found
     return styles
 
 
@@ -161,19 +184,34 @@ def _fill_schema(ds, h, dem, styles, tile_size):
                          source=dem.name, band=int(dem.band), version=plugin_version(),
                          tile_size=int(tile_size)))
     _write_styles(ds, h, layers, styles)
+    _write_data_columns(ds, layers, tile_size)
 
 
 def _write_styles(ds, h, layers, styles):
+    """The layer_styles rows: for each layer the styles of its name, else of the first pattern that matches
+    it; a level's classes are made for it (styles.level_style). A style is a QML text (the layer's
+    default) or a list of (name, QML), the first the default, the others listed by name in QGIS's
+    Style > Load Style > From database."""
     rows = []
+    heights = np.asarray(h.point_z, np.float64)
+    z_range = (float(heights.min()), float(heights.max())) if len(heights) else None
+    sides = triangle_sides(h)
     for k, name in enumerate(layers + ["points"]):
         # An exact name wins over a pattern; otherwise the first pattern that matches.
-        qml = styles.get(name)
-        if qml is None:
-            qml = next((q for pattern, q in styles.items() if fnmatch.fnmatchcase(name, pattern)), None)
-        if qml and k < len(layers):  # a level's classes are in fractions of its tolerance
-            qml = level_style(qml, h.levels[k].tolerance)
-        if qml:
-            rows.append((name, qml))
+        found = styles.get(name)
+        if found is None:
+            found = next((q for pattern, q in styles.items() if fnmatch.fnmatchcase(name, pattern)), None)
+        if not found:
+            continue
+        named = [(name, found)] if isinstance(found, str) else [
+            (style if style == name else f"{name} {style}", qml) for style, qml in found]
+        for i, (style, qml) in enumerate(named):
+            if k < len(layers):
+                level = h.levels[k]
+                qml = level_style(qml, level.tolerance, met=bool(level.met), z_range=z_range,
+                                  triangle_side=sides[k])
+            if qml:
+                rows.append((name, style, qml, i == 0))
     if not rows:
         return
     table = _ogr_call(ds.CreateLayer, "layer_styles", None, ogr.wkbNone, ["FID=id"])
@@ -184,16 +222,32 @@ def _write_styles(ds, h, layers, styles):
             field.SetSubType(ogr.OFSTBoolean)
         _ogr_ok(table.CreateField(field), f"field {name}")
     now = datetime.datetime.now(datetime.timezone.utc)
-    for name, qml in rows:
+    for name, style, qml, default in rows:
         feature = ogr.Feature(table.GetLayerDefn())
         for key, value in dict(f_table_catalog="", f_table_schema="", f_table_name=name,
-                               f_geometry_column=GEOMETRY_COLUMN, styleName=name, styleQML=qml,
-                               styleSLD="", useAsDefault=1, description="aht default style",
+                               f_geometry_column=GEOMETRY_COLUMN, styleName=style, styleQML=qml,
+                               styleSLD="", useAsDefault=int(default),
+                               description="aht default style" if default else f"aht style: {style}",
                                owner="", ui="").items():
             feature.SetField(key, value)
         feature.SetField("update_time", now.year, now.month, now.day, now.hour, now.minute,
                          float(now.second), 100)
         _ogr_ok(table.CreateFeature(feature), "style row")
+
+
+def _write_data_columns(ds, layers, tiled):
+    """The fields' titles and descriptions in gpkg_data_columns, the GeoPackage's schema extension (its
+    constraints table empty), for the readers that show them (GDAL 3.7 and later)."""
+    fields = {name: meta for name, meta in LEVEL_FIELDS.items() if tiled or name != "tile"}
+    rows = [row for name in layers for row in data_columns(name, fields)] + data_columns("points", POINT_FIELDS)
+    for sql in (_DATA_COLUMNS, _DATA_COLUMN_CONSTRAINTS):
+        _ogr_sql(ds, sql)
+    for table in ("gpkg_data_columns", "gpkg_data_column_constraints"):
+        _ogr_sql(ds, "INSERT INTO gpkg_extensions (table_name, column_name, extension_name, definition, scope) "
+                     f"VALUES ('{table}', NULL, 'gpkg_schema', 'http://www.geopackage.org/spec121/#extension_schema', "
+                     "'read-write')")
+    values = ", ".join("(" + ", ".join(_sql_text(v) for v in row) + ")" for row in rows)
+    _ogr_sql(ds, f"INSERT INTO gpkg_data_columns (table_name, column_name, name, title, description) VALUES {values}")
 
 
 def _add_fields(layer, fields):
@@ -212,6 +266,10 @@ def _add_row(table, values):
         else:
             feature.SetField(key, value)
     _ogr_ok(table.CreateFeature(feature), f"row of {table.GetName()}")
+
+
+def _sql_text(value):
+    return "'" + str(value).replace("'", "''") + "'"
 
 
 def _ogr_call(fn, *args):

@@ -8,13 +8,12 @@ byte layout), and each R*tree is packed in bulk instead of row by row (rtree.py)
 faster than feeding OGR one feature at a time (bench/bench_writer.py, N44W072).
 With workers, other processes bind the rows into part files that this one copies.
 
-The file is written under a hidden part name beside the target and moved onto
-it only when complete (safe_output.py), so a failure, a cancel or a full disk
-never leaves a partial file and never damages an existing one.
+The file is written in the run's private directory beside the target, with the workers'
+part files, and moved onto it only when complete (safe_output.py), so a failure, a cancel
+or a full disk never leaves a partial file and never damages an existing one.
 """
 import contextlib
 import functools
-import itertools
 import os
 import sqlite3
 
@@ -24,7 +23,7 @@ from osgeo import gdal
 from ..errors import Cancelled
 from ..hierarchy import LEVEL_ARRAYS, check_hierarchy
 from ..parallel.pool import ordered_results
-from ..safe_output import check_output_path, part_sibling, written_atomically
+from ..safe_output import check_output_path, run_directory, written_atomically
 from .parts import (CHUNK, GEOMETRY_COLUMN, Bound, Copied, Loaded, PartJob, PointPart, create_part, level_rows,
                     point_rows, triangle_boxes, widened, write_part)
 from .rtree import PackJob, PointBoxes, TileBoxes, bulk_rtree, fill, node_size, packed, rtree_box, write_packed
@@ -32,12 +31,14 @@ from .schema import POINT_COLUMNS, create_schema, default_styles, level_columns,
 
 
 def write_geopackage(path, hierarchy, dem, *, progress=None, is_cancelled=None, log=None, styles=None,
-                     workers=1):
+                     workers=1, run=None):
     """Write `hierarchy` (built on `dem`) to the GeoPackage `path`, replacing any file there.
 
     styles: {layer-name pattern: QML text}, e.g. {"level_*": qml}; None uses
     resources/level.qml and resources/points.qml when they exist, {} writes none.
     workers: processes that bind the rows (parts.py; 1: this one, 0: one per core).
+    run: the run's directory beside `path` (safe_output.RunDirectory) for the part files; None: one
+    of the write's own.
     """
     progress = progress or (lambda fraction: None)
     is_cancelled = is_cancelled or (lambda: False)
@@ -47,16 +48,19 @@ def write_geopackage(path, hierarchy, dem, *, progress=None, is_cancelled=None, 
     if not hierarchy.is_merged:  # a merged one is checked as its tiles are merged
         check_hierarchy(hierarchy, dem)
     styles = default_styles() if styles is None else dict(styles)
-    with written_atomically(target, log) as part:
-        if is_cancelled():
-            raise Cancelled()
-        _Writer(part, hierarchy, dem, styles, progress, is_cancelled, workers or os.cpu_count() or 1).run()
+    with contextlib.ExitStack() as stack:
+        if run is None:
+            run = stack.enter_context(run_directory(os.path.dirname(target), log))
+        with written_atomically(target, log, run) as part:
+            if is_cancelled():
+                raise Cancelled()
+            _Writer(part, run, hierarchy, dem, styles, progress, is_cancelled, workers or os.cpu_count() or 1).run()
     progress(1.0)
 
 
 class _Writer:
-    def __init__(self, tmp, hierarchy, dem, styles, progress, is_cancelled, workers):
-        self.tmp, self.h, self.dem, self.styles = tmp, hierarchy, dem, styles
+    def __init__(self, tmp, run, hierarchy, dem, styles, progress, is_cancelled, workers):
+        self.tmp, self.directory, self.h, self.dem, self.styles = tmp, run, hierarchy, dem, styles
         self.progress, self.is_cancelled, self.workers = progress, is_cancelled, workers
         self.layers = level_tables(len(hierarchy.levels))
         # The tables in the order they are written (by their index in layers + ["points"]): the points,
@@ -124,13 +128,15 @@ class _Writer:
                     if level:
                         # "The children of triangle t" is then an indexed query (the paper keeps child pointers).
                         con.execute(f'CREATE INDEX "{table}_parent_id" ON "{table}" (parent_id)')
+            self.directory.check_open(os.path.basename(self.tmp))  # opened by its path: this very file
         finally:
             con.close()
 
     @contextlib.contextmanager
     def _chunks(self, con, tables, columns, srs_id):
-        """Per table: its rows' chunks (parts.Bound or Copied) in order, and None or the file its
-        R*tree is packed into by a worker (rtree.write_packed), there once the chunks are drawn."""
+        """Per table: its rows' chunks (parts.Bound or Copied) in order, and None or the name of the file
+        (in the run's directory) its R*tree is packed into by a worker (rtree.write_packed), there once
+        the chunks are drawn."""
         if self.workers == 1:
             chunks = [(Bound(values, box) for values, box in self._level_rows(k, level, srs_id[k]))
                       for k, level in enumerate(self.h.levels)]
@@ -141,9 +147,8 @@ class _Writer:
         # Workers bind the rows into part files, copied here in order: a part is being bound while
         # the one before it is copied.
         parts = self._parts()
-        paths = [[part_sibling(self.tmp, f"{table}-{j}", ".sqlite") for j in range(len(p))]
-                 for table, p in zip(tables, parts)]
-        trees = [part_sibling(self.tmp, f"{table}-rtree", ".pickle") for table in tables]
+        paths = [[self.directory.file(f"{table}-{j}.sqlite") for j in range(len(p))] for table, p in zip(tables, parts)]
+        trees = [self.directory.file(f"{table}-rtree.npy") for table in tables]
         creates = [create_part(con, table) for table in tables]
         node_bytes = [node_size(con, f"rtree_{table}_{GEOMETRY_COLUMN}") for table in tables]
         jobs = self._part_jobs(parts, columns, creates, srs_id, paths, node_bytes, trees)
@@ -156,23 +161,21 @@ class _Writer:
         def table_rows(names):
             next(done)  # the table's R*tree, its first job: ready (or nearly) when its rows are copied
             for _ in names:
-                yield Copied(next(done))
+                name = next(done).name
+                yield Copied(self.directory.path(name), functools.partial(self.directory.check_open, name))
         try:
-            yield list(zip(map(table_rows, paths), trees))
+            yield list(zip(map(table_rows, paths), (tree.name for tree in trees)))
         finally:
             done.close()  # stops the workers; then what they left is removed
-            for path in itertools.chain(trees, *paths):
-                try:
-                    os.remove(path)
-                except OSError:
-                    pass
+            for part in trees + [path for table in paths for path in table]:
+                self.directory.remove(part.name)
 
     def _parts(self):
         """Per level, then for the points, what each of the workers' parts holds: a merged level's
-        tile pieces (merge.TilePiece), or the first row of a run of _PART_ROWS rows."""
+        tile pieces (merge.TilePiece), or the first row of a run of PART_ROWS rows."""
         parts = [level.sources(self.dem.geotransform) if level.is_merged
-                 else range(0, level.n_triangles, _PART_ROWS) for level in self.h.levels]
-        return parts + [range(0, self.h.n_points, _PART_ROWS)]
+                 else range(0, level.n_triangles, PART_ROWS) for level in self.h.levels]
+        return parts + [range(0, self.h.n_points, PART_ROWS)]
 
     def _part_jobs(self, parts, columns, creates, srs_id, paths, node_bytes, trees):
         """The workers' jobs, table after table in the order written, made as they are drawn: the table's
@@ -192,7 +195,7 @@ class _Writer:
                     yield PartJob(level_rows, part, (offset, part.start, above, srs_id[k], bool(self.tile_size)),
                                   columns[k], creates[k], path)
                     continue
-                b = min(part + _PART_ROWS, level.n_triangles)
+                b = min(part + PART_ROWS, level.n_triangles)
                 piece = {name: getattr(level, name)[part:b] for name in LEVEL_ARRAYS}
                 corners = piece["triangles"].astype(np.int64)
                 piece["corners"] = np.arange(3 * (b - part)).reshape(-1, 3)
@@ -204,15 +207,15 @@ class _Writer:
         h = self.h
         yield PackJob(PointBoxes(h.point_row, h.point_col, self.dem.geotransform), node_bytes, 1, tree)
         for a, path in zip(parts, paths):
-            b = min(a + _PART_ROWS, self.h.n_points)
+            b = min(a + PART_ROWS, self.h.n_points)
             yield PartJob(point_rows, PointPart(self._points(a, b), self.dem.geotransform), (a, srs_id), columns,
                           create, path)
 
     def _level_boxes(self, level):
         """An untiled level's triangles' boxes as its R*tree holds them."""
         boxes = np.empty((level.n_triangles, 4), np.float32)
-        for a in range(0, level.n_triangles, _PART_ROWS):
-            boxes[a:a + _PART_ROWS] = rtree_box(triangle_boxes(self.x, self.y, level.triangles[a:a + _PART_ROWS]))
+        for a in range(0, level.n_triangles, PART_ROWS):
+            boxes[a:a + PART_ROWS] = rtree_box(triangle_boxes(self.x, self.y, level.triangles[a:a + PART_ROWS]))
         return boxes
 
     def _points(self, a, b):
@@ -227,8 +230,8 @@ class _Writer:
         self.progress(min(self.done / self.total, 0.999))
 
     def _insert(self, con, table, columns, chunks, first_id, n, tree=None):
-        """Insert the table's rows from their chunks, and fill its R*tree: from tree, the file a worker
-        packed it into, or else packed here from the chunks' boxes."""
+        """Insert the table's rows from their chunks, and fill its R*tree: from tree, the file (in the run's
+        directory) a worker packed it into, or else packed here from the chunks' boxes."""
         # GDAL's triggers would run once per row (feature count) or call SQL functions
         # plain sqlite3 lacks (R*tree): drop them, do their work in bulk, put them back.
         triggers = con.execute("SELECT name, sql FROM sqlite_master WHERE type = 'trigger' AND tbl_name = ?",
@@ -251,8 +254,9 @@ class _Writer:
         if tree is None:
             bulk_rtree(con, rtree, first_id, boxes)
         else:
-            fill(con, rtree, packed(tree))
-            os.remove(tree)
+            with self.directory.open(tree) as f:
+                fill(con, rtree, packed(f))
+            self.directory.remove(tree)
         self._tick(n * _INDEX_SHARE)
         for _, trigger in triggers:
             con.execute(trigger)
@@ -280,7 +284,7 @@ def _run_job(job, is_cancelled):
 # Parts a tiled run's workers may bind ahead of the copy, per worker: on the Borneo strip's writer,
 # with 2 this process waited 12 s for them, and the writer took 52.6 s, 46.1 s with 16. The parts wait on disk.
 _TILED_AHEAD = 16
-_PART_ROWS = 2 * CHUNK  # rows of an untiled level per worker's part: small parts share the work out evenly
+PART_ROWS = 2 * CHUNK  # rows of an untiled level per worker's part: small parts share the work out evenly
 _INDEX_SHARE = 0.25  # building an R*tree in bulk costs about a quarter of inserting its rows (measured)
 
 

@@ -6,10 +6,14 @@ results; each result comes back to the caller (on_result) as its tile ends. A ca
 or a failed tile stops the others: the workers ask a shared flag as the engine asks
 is_cancelled, and what is still queued is dropped. The writer's workers, which bind the
 GeoPackage's rows (geopackage/parts.py), run here too, with their results in order (ordered_results).
+
+A worker that ends without its result (killed: by the out-of-memory killer, by a user) ends the
+run at once with WorkerLost, whatever stage it is in; no wait on the pool is left without a bound.
 """
 import collections
 import concurrent.futures
 import contextlib
+import ctypes
 import itertools
 import multiprocessing
 import os
@@ -18,23 +22,39 @@ import sys
 import sysconfig
 import threading
 import time
+from concurrent.futures.process import BrokenProcessPool
 
-from ..errors import Cancelled, InputError
+from ..errors import Cancelled, InputError, OutputError
 
 _POLL = 0.1  # seconds between looks at the tiles and at the caller's cancel
 _PARENT_POLL = 0.5  # seconds between a worker's looks at whether its caller is still there
+_GRACE = 10.0  # seconds the workers have to stop their tasks once told to, before they are killed
+MAX_WORKERS = 1024  # processes a run may ask for; more is a typo (and overflows the pool's semaphores)
+_WINDOWS_WORKERS = 61  # ProcessPoolExecutor's limit on Windows (WaitForMultipleObjects' 63, less its own 2)
+_MEMORY_SHARE = 0.75  # of the memory available, what the workers may take together
+
+LOST = "a worker process was lost (killed, out of memory?): nothing was written"
 
 
-def run_tasks(fn, tasks, *, workers=1, scheduler=None, is_cancelled=None, on_result=None):
+class WorkerLost(OutputError):
+    """A worker process ended without its result (killed by the out-of-memory killer or by a user,
+    crashed): the run stops, nothing is written and an existing output is kept."""
+
+    def __init__(self, message=LOST):
+        super().__init__(message)
+
+
+def run_tasks(fn, tasks, *, workers=1, scheduler=None, is_cancelled=None, on_result=None, say=None):
     """fn(task, is_cancelled) for every task; on_result(result) here, as each ends (in any order).
 
     workers: processes on this machine (1: in this process; 0: one per core); scheduler: the
-    address of a dask.distributed scheduler (then workers is ignored)."""
+    address of a dask.distributed scheduler (then workers is ignored). say(message): what the
+    user should read about the cluster (its workers lost)."""
     is_cancelled = is_cancelled or (lambda: False)
     on_result = on_result or (lambda result: None)
     if scheduler:
         from .cluster import on_cluster  # Dask is imported only for a cluster run
-        return on_cluster(fn, tasks, scheduler, is_cancelled, on_result)
+        return on_cluster(fn, tasks, scheduler, is_cancelled, on_result, say=say)
     workers = workers or os.cpu_count() or 1
     if workers == 1 or len(tasks) <= 1:
         for task in tasks:
@@ -46,12 +66,53 @@ def run_tasks(fn, tasks, *, workers=1, scheduler=None, is_cancelled=None, on_res
 
 
 def check_workers(workers):
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 0:
-        raise InputError(f"workers: expected 0 (one per core) or a whole number of processes, got {workers!r}")
+    if (isinstance(workers, bool) or not isinstance(workers, int) or workers < 0
+            or workers > MAX_WORKERS):
+        raise InputError(f"workers: expected 0 (one per core) or a whole number of processes up to {MAX_WORKERS}, "
+                         f"got {workers!r}")
     return workers
 
 
+def pool_size(workers, jobs, per_worker, what="jobs", say=None, have=None):
+    """How many processes to start for `jobs` jobs each needing about `per_worker` bytes: `workers`
+    (0: one per core), but no more than there are jobs, than the memory available (`have` bytes,
+    None: unknown) holds and than the platform allows. A count asked for and lowered is said
+    (say(message)), with why; one per core lowered too, but for the jobs alone."""
+    asked = workers or os.cpu_count() or 1
+    count, why, told = asked, [], bool(workers)
+    if count > max(1, jobs):
+        count = max(1, jobs)
+        why.append(f"{jobs:,} {what} to share out")
+    if have:
+        fits = max(1, int(have * _MEMORY_SHARE // max(1, per_worker)))
+        if count > fits:
+            count, told = fits, True
+            why.append(f"what memory holds: about {per_worker / 2**20:,.0f} MB each, {have / 1e9:.1f} GB available")
+    if sys.platform == "win32" and count > _WINDOWS_WORKERS:
+        count, told = _WINDOWS_WORKERS, True
+        why.append(f"at most {_WINDOWS_WORKERS} on Windows")
+    if say is not None and told and count < asked:
+        said = str(workers) if workers else f"one per core ({asked})"
+        say(f"Worker processes: {said} asked for, {count} started ({'; '.join(why)})")
+    return count
+
+
 # -- processes on this machine ---------------------------------------------------------------
+
+class _StopFlag:
+    """The flag that tells the workers' tasks to stop: a byte of shared memory, read and set without a
+    lock. (A multiprocessing.Event takes a lock to be read: a worker killed while reading it would
+    leave it held, and the caller's set() would then wait for ever.)"""
+
+    def __init__(self, context):
+        self._value = context.RawValue(ctypes.c_bool, False)
+
+    def set(self):
+        self._value.value = True
+
+    def is_set(self):
+        return bool(self._value.value)
+
 
 _stop = None  # in a worker process: the shared cancel flag
 
@@ -111,36 +172,94 @@ def _process_pool(workers):
     # memory (QGIS's included) and its threads.
     context = multiprocessing.get_context("spawn")
     context.set_executable(python_executable())
-    stop = context.Event()
-    with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context, initializer=_start_worker,
-                                                initargs=(stop, os.getpid())) as pool:
+    stop = _StopFlag(context)
+    pool = concurrent.futures.ProcessPoolExecutor(workers, mp_context=context, initializer=_start_worker,
+                                                  initargs=(stop, os.getpid()))
+    try:
         with _stopped_on_failure(pool, stop):
             yield pool, stop
+    finally:
+        pool.shutdown(wait=True)  # after a failure, already done: returns at once
 
 
 @contextlib.contextmanager
 def _stopped_on_failure(pool, stop):
-    """On an exception out of the block: the tasks told to stop, the queued ones dropped."""
+    """On an exception out of the block: the tasks told to stop, the queued ones dropped, the pool
+    shut down within a bound; a lost worker raised as WorkerLost (unless the run was cancelled, or
+    is interrupted, or the block is a generator closed on another failure: that one stands)."""
     try:
         yield
-    except BaseException:
+    except BaseException as error:
         stop.set()
-        # cancel_futures, not each future's cancel(): Python 3.11's pool can miss the last wake-up
-        # after futures cancelled one by one, and its shutdown then waits for ever.
-        pool.shutdown(wait=True, cancel_futures=True)
+        lost = isinstance(error, (BrokenProcessPool, WorkerLost)) or _lost(pool)
+        _shut_down(pool, lost)
+        if lost and isinstance(error, Exception) and not isinstance(error, (WorkerLost, Cancelled)):
+            raise WorkerLost() from None
         raise
+
+
+def _lost(pool):
+    """Whether a worker of `pool` ended without being asked to (the pool then calls itself broken)."""
+    if getattr(pool, "_broken", False):
+        return True
+    try:
+        processes = list((getattr(pool, "_processes", None) or {}).values())
+        return not getattr(pool, "_shutdown_thread", False) and any(p.exitcode is not None for p in processes)
+    except (RuntimeError, OSError, ValueError):  # changed under us by the pool's own thread
+        return False
+
+
+def _shut_down(pool, lost):
+    """Shut `pool` down, its queued tasks dropped, waiting at most about 2 * _GRACE seconds.
+
+    Python's pool (3.8-3.11: CPython gh-94777) can otherwise wait for ever after a lost worker: its
+    thread that feeds the tasks to the workers is blocked writing a large one (an untiled level's
+    rows) into a pipe no worker reads any more, and the pool's shutdown waits for that thread. The
+    workers are killed and the pipe's reading end closed here, so that the write fails and the thread
+    ends. The same is done to workers that do not stop their tasks within _GRACE seconds of a cancel."""
+    thread = getattr(pool, "_executor_manager_thread", None)
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    calls = getattr(pool, "_call_queue", None)
+    # cancel_futures, not each future's cancel(): Python 3.11's pool can miss the last wake-up
+    # after futures cancelled one by one, and its shutdown then waits for ever.
+    pool.shutdown(wait=False, cancel_futures=True)
+    if thread is None:
+        return
+    if not lost:
+        thread.join(_GRACE)
+        if not thread.is_alive():
+            return
+    for process in processes:
+        with contextlib.suppress(Exception):
+            process.kill()
+    reader = getattr(calls, "_reader", None)
+    if reader is not None:
+        with contextlib.suppress(Exception):
+            reader.close()
+    thread.join(_GRACE)
+
+
+def _gone(is_cancelled):
+    """What a lost worker means: the run's cancel when one was asked for (a SIGTERM to the whole
+    process group ends the workers too), else WorkerLost."""
+    return Cancelled() if is_cancelled() else WorkerLost()
 
 
 def _in_processes(fn, tasks, workers, is_cancelled, on_result):
     with _process_pool(workers) as (pool, _):
-        pending = {pool.submit(_in_worker, fn, task) for task in tasks}
-        while pending:
-            done, pending = concurrent.futures.wait(pending, timeout=_POLL,
-                                                    return_when=concurrent.futures.FIRST_COMPLETED)
-            for future in done:
-                on_result(future.result())
-            if is_cancelled():
-                raise Cancelled()
+        try:
+            pending = {pool.submit(_in_worker, fn, task) for task in tasks}
+            while pending:
+                done, pending = concurrent.futures.wait(pending, timeout=_POLL,
+                                                        return_when=concurrent.futures.FIRST_COMPLETED)
+                for future in done:
+                    on_result(future.result())
+                if is_cancelled():
+                    raise Cancelled()
+                if not done and _lost(pool):
+                    raise _gone(is_cancelled)
+        except BrokenProcessPool:
+            raise _gone(is_cancelled) from None
 
 
 def ordered_results(fn, tasks, workers, is_cancelled=None, ahead=2):
@@ -152,18 +271,23 @@ def ordered_results(fn, tasks, workers, is_cancelled=None, ahead=2):
     with _process_pool(workers) as (pool, _):
         queued = collections.deque()
         while True:
-            for task in itertools.islice(tasks, ahead * workers - len(queued)):
-                queued.append(pool.submit(_in_worker, fn, task))
-            if not queued:
-                return
-            future = queued.popleft()
-            while True:
-                try:
-                    result = future.result(timeout=_POLL)
-                    break
-                except concurrent.futures.TimeoutError:
-                    if is_cancelled():
-                        raise Cancelled() from None
+            try:
+                for task in itertools.islice(tasks, ahead * workers - len(queued)):
+                    queued.append(pool.submit(_in_worker, fn, task))
+                if not queued:
+                    return
+                future = queued.popleft()
+                while True:
+                    try:
+                        result = future.result(timeout=_POLL)
+                        break
+                    except concurrent.futures.TimeoutError:
+                        if is_cancelled():
+                            raise Cancelled() from None
+                        if _lost(pool):  # its future may never end (a task queued as the pool broke)
+                            raise _gone(is_cancelled) from None
+            except BrokenProcessPool:
+                raise _gone(is_cancelled) from None
             try:
                 yield result
             except GeneratorExit:

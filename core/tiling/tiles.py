@@ -23,6 +23,9 @@ from .seams import TileSeams, refine_profile
 
 # Nodata seam vertices take their height from a window this many posts around them (then 8x wider).
 _FILL_REACH = 64
+# The largest tile side: GDAL's largest raster side (a tile as large as the DEM is the DEM in one piece).
+MAX_TILE_SIZE = 2**31 - 1
+_STRIP_POSTS = 1 << 22  # posts read at a time while looking for a valid one
 
 
 def bounds(n, size):
@@ -70,6 +73,7 @@ def plan_tiles(path, size, tolerances, options=None, *, band=1, is_cancelled=Non
     start, cell = options.start, options.cell
     dem = read_dem(path, band, header_only=True)
     rows, cols = dem.shape
+    _check_any_valid(path, band, dem)
     dx, dy = dem.spacing
     if start == "rectangle":
         cell = 0
@@ -131,7 +135,22 @@ def plan_tiles(path, size, tolerances, options=None, *, band=1, is_cancelled=Non
 def check_tile_size(size):
     if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 2:
         raise InputError(f"tile size: expected a whole number of posts >= 2, got {size!r}")
+    if size > MAX_TILE_SIZE:
+        raise InputError(f"tile size: expected at most {MAX_TILE_SIZE} posts, GDAL's largest raster side (a tile "
+                         f"as large as the DEM is the DEM in one piece), got {size!r}")
     return int(size)
+
+
+def _check_any_valid(path, band, dem):
+    """Refuse a DEM whose every post is nodata, as an untiled run does (dem.read_dem): read strip by
+    strip, up to the first that holds a valid post (usually the first)."""
+    rows, cols = dem.shape
+    step = max(1, _STRIP_POSTS // cols)
+    for row in range(0, rows, step):
+        if read_dem(path, band, window=(row, 0, min(step, rows - row), cols)).valid.any():
+            return
+    raise InputError(f"{dem.name}: every post of band {band} is nodata"
+                     + (f" ({dem.nodata:g})" if dem.nodata is not None else "") + ": nothing to triangulate")
 
 
 def roughness(task):

@@ -1,14 +1,17 @@
 # SPDX-License-Identifier: GPL-2.0-or-later
 """The command line's uses of a hierarchy: python3 -m core extract | sample | export HIERARCHY ...
 
-Vector files are read and written with fiona (any format it reads; GeoPackage out), CRSs
-compared and transformed with pyproj.
+Vector files are read and written with fiona (extract: any format it reads; GeoPackage out), the
+points of sample with GDAL's OGR (their geometries copied as they are, M values included, which
+fiona drops), CRSs compared and transformed with pyproj.
 """
 import argparse
+import contextlib
 import os
 import re
 
 import numpy as np
+from osgeo import gdal, ogr
 
 from ..errors import InputError
 from .extract import extract_tin
@@ -99,28 +102,104 @@ def _sample(args):
     stored = open_hierarchy(args.hierarchy)
     level = _level(stored, args.level)
     check_output_path(args.output, inputs=[args.hierarchy, args.points])
-    with _opened(args.points) as source:
-        kind = source.schema["geometry"]
-        if kind.replace("3D ", "") != "Point":
-            raise InputError(f"{args.points}: expected a layer of single points, got {kind}")
-        features = list(source)
-        crs_wkt = _crs_wkt(source)
-        fields = {name: kind for name, kind in source.schema["properties"].items() if name not in ("z_tin", "tri_id")}
-    xy = np.array([f.geometry.coordinates[:2] if f.geometry else (np.nan, np.nan) for f in features],
-                  np.float64).reshape(-1, 2)
-    x, y = _to_crs(xy[:, 0], xy[:, 1], crs_wkt, stored.crs_wkt, args.points)
-    row, col = stored.to_grid(x, y)
-    found = locate(stored.hierarchy, level, np.nan_to_num(row, nan=-1e9), np.nan_to_num(col, nan=-1e9))
-    first = stored.first_id(level)
-    records = ({"geometry": f.geometry,
-                "properties": {**{name: f.properties[name] for name in fields},
-                               "z_tin": z if t >= 0 else None, "tri_id": first + t if t >= 0 else None}}
-               for f, z, t in zip(features, found.z.tolist(), found.triangle.tolist()))
-    schema = {"geometry": kind, "properties": {**fields, "z_tin": "float", "tri_id": "int"}}
-    _write_layer(args.output, schema, crs_wkt, os.path.splitext(os.path.basename(args.points))[0], records)
+    with _ogr_quiet():
+        source = _open_vector(args.points)
+        layer = source.GetLayer(0)
+        kind = layer.GetGeomType()
+        if ogr.GT_Flatten(kind) != ogr.wkbPoint:
+            raise InputError(f"{args.points}: expected a layer of single points, got {ogr.GeometryTypeToName(kind)}")
+        crs_wkt = _srs_wkt(layer.GetSpatialRef())
+        features = list(layer)
+        xy = np.full((len(features), 2), np.nan)
+        for i, feature in enumerate(features):
+            geometry = feature.GetGeometryRef()
+            if geometry is not None and not geometry.IsEmpty():
+                xy[i] = geometry.GetX(), geometry.GetY()
+        x, y = _to_crs(xy[:, 0], xy[:, 1], crs_wkt, stored.crs_wkt, args.points)
+        row, col = stored.to_grid(x, y)
+        found = locate(stored.hierarchy, level, np.nan_to_num(row, nan=-1e9), np.nan_to_num(col, nan=-1e9))
+        first = stored.first_id(level)
+        heights = [(z, first + t) if t >= 0 else None for z, t in zip(found.z.tolist(), found.triangle.tolist())]
+        _write_points(args.output, layer, crs_wkt, os.path.splitext(os.path.basename(args.points))[0], features,
+                      heights)
     outside = int((found.triangle < 0).sum())
     return [f"{len(features) - outside} points sampled on level {level}; {outside} outside the TIN got none",
             f"wrote {args.output}"]
+
+
+def _write_points(path, source, crs_wkt, name, features, heights):
+    """The points of the OGR layer `source` (its `features`), their geometries as they are (Z and M
+    kept, as the plugin's sink does) and their fields but z_tin and tri_id, which follow: heights
+    holds (z_tin, tri_id) or None per feature."""
+    fields = source.GetLayerDefn()
+    kept = [i for i in range(fields.GetFieldCount()) if fields.GetFieldDefn(i).GetName() not in ("z_tin", "tri_id")]
+    mapping = [-1] * fields.GetFieldCount()
+    for j, i in enumerate(kept):
+        mapping[i] = j
+    srs = source.GetSpatialRef().Clone() if crs_wkt else None
+    with written_atomically(os.path.abspath(path)) as part:
+        ds = _ogr(gdal.GetDriverByName("GPKG").Create, part, 0, 0, 0, gdal.GDT_Unknown)
+        try:
+            layer = _ogr(ds.CreateLayer, name, srs, source.GetGeomType(), [f"GEOMETRY_NAME={GEOMETRY_COLUMN}"])
+            for i in kept:
+                _ogr(layer.CreateField, fields.GetFieldDefn(i))
+            _ogr(layer.CreateField, ogr.FieldDefn("z_tin", ogr.OFTReal))
+            _ogr(layer.CreateField, ogr.FieldDefn("tri_id", ogr.OFTInteger64))
+            out = layer.GetLayerDefn()
+            z_index, tri_index = out.GetFieldIndex("z_tin"), out.GetFieldIndex("tri_id")
+            _ogr(layer.StartTransaction)
+            for feature, height in zip(features, heights):
+                copy = ogr.Feature(out)
+                _ogr(copy.SetFromWithMap, feature, 1, mapping)
+                if height is not None:
+                    copy.SetField(z_index, height[0])
+                    copy.SetField(tri_index, height[1])
+                _ogr(layer.CreateFeature, copy)
+            _ogr(layer.CommitTransaction)
+        finally:
+            ds = None
+
+
+def _open_vector(path):
+    """The vector file at `path` opened with GDAL (OGR), or InputError."""
+    try:
+        gdal.ErrorReset()
+        ds = gdal.OpenEx(os.fspath(path), gdal.OF_VECTOR)
+        reason = gdal.GetLastErrorMsg()
+    except RuntimeError as e:  # the host turned gdal.UseExceptions() on
+        ds, reason = None, str(e)
+    if ds is None or not ds.GetLayerCount():
+        raise InputError(f"{path}: expected a vector layer GDAL reads, cannot open it ({reason or 'no layer'})")
+    return ds
+
+
+def _ogr(fn, *args):
+    """An OGR call that makes something or returns an error code: a failure (None, a code, or an
+    exception) as OSError."""
+    gdal.ErrorReset()
+    try:
+        result = fn(*args)
+    except RuntimeError as e:
+        raise OSError(f"GDAL: {e}") from None
+    if result is None or isinstance(result, int) and result != 0:  # what it made, or OGRERR_NONE
+        raise OSError(f"GDAL: {gdal.GetLastErrorMsg() or 'failed'}")
+    return result
+
+
+@contextlib.contextmanager
+def _ogr_quiet():
+    """GDAL's messages are not printed: a failure says its own in one line."""
+    gdal.PushErrorHandler("CPLQuietErrorHandler")
+    try:
+        yield
+    finally:
+        gdal.PopErrorHandler()
+
+
+def _srs_wkt(srs):
+    """An OGR layer's CRS as WKT, '' for none (a GeoPackage's srs_id 0 and -1 are undefined, not a CRS)."""
+    wkt = srs.ExportToWkt() if srs is not None else ""
+    return "" if re.match(r'^[A-Z]+\["Undefined (geographic|cartesian) SRS"', wkt, re.IGNORECASE) else wkt
 
 
 def _export(args):

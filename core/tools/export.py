@@ -9,7 +9,7 @@ A target CRS reprojects the vertices (pyproj): QGIS's 3D view wants projected co
 import numpy as np
 
 from ..errors import InputError
-from ..safe_output import check_output_path, written_atomically
+from ..safe_output import check_output_path, created, written_atomically
 
 FORMATS = {"2dm": ".2dm", "obj": ".obj", "ply": ".ply"}
 
@@ -55,7 +55,8 @@ def utm_zone(stored):
 
 
 def write_mesh(path, vertices, faces, fmt, name="aht level"):
-    """Write the mesh to `path` in `fmt` (a key of FORMATS), atomically."""
+    """Write the mesh to `path` in `fmt` (a key of FORMATS), atomically (in the run's private directory:
+    its part file is created there, never opened through anything already at its name)."""
     if fmt not in FORMATS:
         raise InputError(f"format: expected one of {', '.join(FORMATS)}, got {fmt!r}")
     check_output_path(path, extensions=(FORMATS[fmt],))
@@ -71,7 +72,7 @@ def _lines(f, template, table):
 
 def _write_2dm(path, vertices, faces, name):
     ids = np.arange(1, len(vertices) + 1)
-    with open(path, "w", encoding="ascii") as f:
+    with created(path, "w", encoding="ascii") as f:
         f.write(f"MESH2D\nMESHNAME \"{name}\"\n")
         # E3T id n1 n2 n3 material; ND id x y z (z: the bed elevation)
         _lines(f, "E3T %d %d %d %d 1\n", np.column_stack([np.arange(1, len(faces) + 1), faces + 1]))
@@ -79,7 +80,7 @@ def _write_2dm(path, vertices, faces, name):
 
 
 def _write_obj(path, vertices, faces, name):
-    with open(path, "w", encoding="ascii") as f:
+    with created(path, "w", encoding="ascii") as f:
         f.write(f"# {name}\no aht\n")
         _lines(f, "v %.17g %.17g %.17g\n", vertices)
         _lines(f, "f %d %d %d\n", faces + 1)
@@ -92,7 +93,7 @@ def _write_ply(path, vertices, faces, name):
               f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n")
     face = np.zeros(len(faces), np.dtype([("n", "u1"), ("v", "<i4", 3)]))
     face["n"], face["v"] = 3, faces
-    with open(path, "wb") as f:
+    with created(path) as f:
         f.write(header.encode("ascii"))
         f.write(np.ascontiguousarray(vertices, "<f8").tobytes())
         f.write(face.tobytes())

@@ -277,7 +277,9 @@ def test_cli_cancel_in_the_middle_of_a_level_leaves_the_existing_file(tmp_path, 
         return len(calls) > n
     monkeypatch.setattr(cli._CtrlC, "__call__", cancel_after_n)
     assert cli.main([SAMPLE_DEM, str(target), "--tolerances", "80,40,20", "-q"]) == 130
-    assert capsys.readouterr().err.strip() == "cancelled: nothing was written"
+    # The series as read, said as the work started, then one line for the cancel.
+    assert capsys.readouterr().err.strip().splitlines() == ["Tolerances read as 80, 40, 20 m: 3 levels",
+                                                            "cancelled: nothing was written"]
     assert len(calls) == n + 1
     assert_untouched(tmp_path, target)
 
@@ -341,6 +343,8 @@ def test_cli_engine_exception_exits_non_zero_and_writes_nothing(tmp_path, existi
 
 def test_cli_engine_exception_is_one_line(tmp_path):
     done = run_failing_cli(tmp_path / "out.gpkg")
-    err = done.stderr.strip()
+    said = done.stderr.strip().splitlines()
+    assert said[0].startswith("Tolerances read as "), said  # the work had started
+    err = "\n".join(said[1:])
     assert "Traceback" not in err and len(err.splitlines()) == 1, err
     assert err.startswith("error: ") and "injected engine failure" in err

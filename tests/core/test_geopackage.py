@@ -122,7 +122,7 @@ def every_row(path):
 
 
 def test_workers_write_the_same_file_as_one_process(tmp_path, helens_crop, monkeypatch):
-    monkeypatch.setattr(gp, "_PART_ROWS", 100)  # many parts per level, so that their order counts
+    monkeypatch.setattr(gp, "PART_ROWS", 100)  # many parts per level, so that their order counts
     dem = read_dem(helens_crop)
     h = build_hierarchy(dem.z, dem.valid, dem.spacing, (40, 20, 10, 5))
     assert h.levels[-1].n_triangles > 1000
@@ -137,7 +137,7 @@ def test_workers_write_the_same_file_as_one_process(tmp_path, helens_crop, monke
 
 @pytest.mark.parametrize("when", [2, 12])
 def test_a_cancel_while_workers_write_leaves_the_old_file_and_nothing_else(tmp_path, helens_crop, monkeypatch, when):
-    monkeypatch.setattr(gp, "_PART_ROWS", 100)
+    monkeypatch.setattr(gp, "PART_ROWS", 100)
     dem = read_dem(helens_crop)
     h = build_hierarchy(dem.z, dem.valid, dem.spacing, (40, 20, 10))
     target = old_file(tmp_path)
@@ -528,9 +528,13 @@ def test_cli_writes_the_file(tmp_path, helens_crop):
     result = run_cli(helens_crop, str(out), "--tolerances", "40,20", "--significance", "percent")
     assert result.returncode == 0, result.stderr
     lines = result.stdout.splitlines()
-    assert lines[0].startswith("level 1: tolerance 40, ") and lines[1].startswith("level 2: tolerance 20, ")
+    # A table with units: a header, then a row per level.
+    assert lines[0].split() == ["level", "tolerance", "(m)", "triangles", "points", "largest", "error", "(m)",
+                                "RMSE", "(m)", "tolerance", "met"]
     h = read_geopackage(out)
-    assert f"{h.levels[1].n_triangles} triangles" in lines[1]
+    for k, level in enumerate(h.levels, 1):
+        assert lines[k].split()[:4] == [str(k), f"{level.tolerance:g}", f"{level.n_triangles:,}", f"{level.n_points:,}"]
+    assert lines[-1] == f"wrote {out}"
     assert h.options["significance"] == "percent"
 
 
@@ -609,19 +613,12 @@ def test_page_size_by_the_rows_and_the_hosts_own_pragmas_kept(make, tmp_path, mo
     assert_same(read_geopackage(path), h)
 
 
-def test_each_level_gets_the_graduated_style_in_its_own_heights(tmp_path, make):
-    import xml.etree.ElementTree as ET
-
+def test_each_level_gets_the_default_styles_of_resources(tmp_path, make):
+    # What they hold (terrain by height, error classes by name, aliases) is tests/core/test_styles.py's.
     h = make.grid()
     path = tmp_path / "styled.gpkg"
     write_geopackage(path, h, make.dem(np.zeros(h.shape)))  # the styles from resources/
-    styles = dict(table(str(path), "SELECT f_table_name, styleQML FROM layer_styles"))
-    for k, level in enumerate(h.levels, 1):
-        root = ET.fromstring(styles[f"level_{k}"])
-        renderer = root.find("renderer-v2")
-        assert renderer.get("type") == "graduatedSymbol" and renderer.get("attr") == "max_error"
-        bounds = [(float(r.get("lower")), float(r.get("upper"))) for r in renderer.iter("range")]
-        t = level.tolerance
-        assert bounds[:4] == [(0, t / 4), (t / 4, t / 2), (t / 2, 3 * t / 4), (3 * t / 4, t)]
-        assert bounds[4][0] == t and "capped" in list(renderer.iter("range"))[4].get("label")
-        assert "expression" not in styles[f"level_{k}"], "plain fills: an expression per feature draws slowly"
+    assert table(str(path), "SELECT f_table_name, styleName, useAsDefault FROM layer_styles ORDER BY id") == [
+        row for k in (1, 2, 3) for row in ((f"level_{k}", f"level_{k} terrain", 1),
+                                           (f"level_{k}", f"level_{k} terrain, outlined", 0),
+                                           (f"level_{k}", f"level_{k} error classes", 0))] + [("points", "points", 1)]

@@ -6,6 +6,7 @@ import pytest
 
 from core.geopackage.parts import (PAGE_SIZE, ROWS_PER_INSERT, Loaded, PartJob, bind_rows, create_part, point_rows,
                                    write_part)
+from core.safe_output import run_directory
 
 COLUMNS = ("tri_id", "parent_id", "split", "tile")
 
@@ -47,10 +48,12 @@ def test_a_part_file_has_the_geopackages_page_size_and_its_rows(tmp_path):
     points = {"row": np.arange(n), "col": np.arange(n) % 5, "level": np.ones(n, np.int16),
               "filled": np.zeros(n, bool), "z": np.linspace(0, 1, n)}
     x, y = np.arange(n, dtype=float), -np.arange(n, dtype=float)
-    job = PartJob(point_rows, Loaded((points, x, y)), (0, 4326), ("pt_id", "row", "col", "level", "filled", "z"),
-                  create_part(con, "points"), str(tmp_path / "part.sqlite"))
-    write_part(job, lambda: False)
-    part = sqlite3.connect(job.path)
-    assert part.execute("PRAGMA page_size").fetchone() == (PAGE_SIZE,)
-    assert part.execute("SELECT count(*), min(fid), max(fid) FROM rows").fetchone() == (n, 1, n)
-    assert part.execute("SELECT * FROM extent").fetchone() == (n, 0.0, n - 1.0, 1.0 - n, 0.0)
+    with run_directory(tmp_path) as run:
+        job = PartJob(point_rows, Loaded((points, x, y)), (0, 4326), ("pt_id", "row", "col", "level", "filled", "z"),
+                      create_part(con, "points"), run.file("part.sqlite"))
+        write_part(job, lambda: False)
+        part = sqlite3.connect(run.path("part.sqlite"))
+        assert part.execute("PRAGMA page_size").fetchone() == (PAGE_SIZE,)
+        assert part.execute("SELECT count(*), min(fid), max(fid) FROM rows").fetchone() == (n, 1, n)
+        assert part.execute("SELECT * FROM extent").fetchone() == (n, 0.0, n - 1.0, 1.0 - n, 0.0)
+        part.close()

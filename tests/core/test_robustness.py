@@ -9,19 +9,18 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
 from osgeo import gdal, osr
 
 from core import build_hierarchy
-from core.safe_output import STALE_SECONDS, remove_stale_parts
+from core.safe_output import remove_stale_parts
 
 import data
 from invariants import check_hierarchy
 from odd_files import tif
-from part_files import part_files, wait_for_part_file
+from part_files import check_look_alikes, look_alikes, part_files, run_marker, wait_for_part_file
 
 REPO = str(data.REPO)
 SAMPLE_DEM = os.path.join(REPO, "resources", "mount_washington_srtm3.tif")
@@ -86,35 +85,29 @@ def test_sigterm_during_the_write_cancels_cleanly_and_keeps_the_old_output(tmp_p
 @pytest.mark.skipif(not BIG_DEM.is_file(), reason="needs the shared DEM N44W072.hgt")
 def test_after_a_sigkill_the_next_run_removes_the_stale_part_file(tmp_path):
     target = old_output(tmp_path)
+    kept = look_alikes(tmp_path)
     run = cli(BIG_DEM, target, "--tolerances", "40,20,10,5", "-q", wait=False)
     wait_for_part_file(run, tmp_path)
     run.kill()
     run.communicate(timeout=60)
     left = part_files(tmp_path)
-    assert left and target.read_bytes() == OLD  # what a SIGKILL leaves: the old file and a part file
-    # A part file touched recently may belong to a run still going: the next run leaves it be.
-    done = cli(SAMPLE_DEM, target, "--tolerances", "80")
-    assert done.returncode == 0, done.stderr
-    assert part_files(tmp_path) == left
-    stale = time.time() - STALE_SECONDS - 60
-    for name in left:
-        os.utime(tmp_path / name, (stale, stale))
-    done = cli(SAMPLE_DEM, target, "--tolerances", "80")
+    # What a SIGKILL leaves: the old file and the run's directory, its marker naming the killed process.
+    assert len(left) == 1 and target.read_bytes() == OLD
+    assert run_marker(tmp_path, left[0])["pid"] == run.pid
+    done = cli(SAMPLE_DEM, target, "--tolerances", "80")  # the process is gone: no need to wait
     assert done.returncode == 0, done.stderr
     assert part_files(tmp_path) == [] and "left by a run that was killed" in done.stderr
-    assert sorted(os.listdir(tmp_path)) == ["out.gpkg"]
+    check_look_alikes(tmp_path, kept)
+    assert sorted(os.listdir(tmp_path)) == sorted(["out.gpkg", *kept])
 
 
 def test_only_our_own_stale_part_files_are_removed(tmp_path):
-    now = time.time()
-    names = {".tin.ab12cd_9.part.gpkg": True, ".tin.ab12cd_9.part.gpkg-journal": True,
-             ".tin.ab12cd_9.part.obj": True, "tin.gpkg": False, ".tin.part.gpkg": False, "notes.part.gpkg": False,
-             ".tin.AB12CD_9.part.gpkg": False}
-    for name in names:
-        (tmp_path / name).write_text("x")
-        os.utime(tmp_path / name, (now - STALE_SECONDS - 1,) * 2)
-    remove_stale_parts(str(tmp_path), now=now)
-    assert sorted(os.listdir(tmp_path)) == sorted(name for name, ours in names.items() if not ours)
+    """Files named as the part files of old were the user's to lose: no name is proof enough now."""
+    kept = look_alikes(tmp_path)
+    (tmp_path / ".aht-run-abcd1234").mkdir()  # our name, without a marker: not proven ours
+    remove_stale_parts(str(tmp_path))
+    check_look_alikes(tmp_path, kept)
+    assert sorted(os.listdir(tmp_path)) == sorted([*kept, ".aht-run-abcd1234"])
 
 
 @pytest.mark.skipif(os.geteuid() != 0, reason="mounting a small tmpfs needs root")
@@ -143,9 +136,9 @@ def test_a_file_name_too_long_for_the_part_file_is_refused_before_any_work(tmp_p
     huge.write_text('<VRTDataset rasterXSize="1000000" rasterYSize="1000000"><SRS>EPSG:32610</SRS>'
                     '<GeoTransform>0, 1, 0, 0, 0, -1</GeoTransform><VRTRasterBand dataType="Float32" band="1"/>'
                     '</VRTDataset>')
-    name = "t" * 245 + ".gpkg"  # 250 characters: the file fits, its part file would not
+    name = "t" * 251 + ".gpkg"  # 256 characters: more than a file name may have (its part file has the same)
     done = cli(huge, tmp_path / name, "--tolerances", "80,40")
-    refused(done, f"the file name {name} is too long (250 characters)")
+    refused(done, f"the file name {name} is too long (256 characters)")
     assert os.listdir(tmp_path) == ["huge.vrt"]
 
 
@@ -254,5 +247,5 @@ def test_a_capped_level_is_never_worse_than_the_level_above(caps, config):
 def test_the_log_says_by_how_much_a_capped_level_missed(tmp_path):
     done = cli(SAMPLE_DEM, tmp_path / "out.gpkg", "--tolerances", "40,10", "--max-triangles", "3000,5000")
     assert done.returncode == 0, done.stderr
-    line = next(line for line in done.stdout.splitlines() if line.startswith("level 2"))
-    assert "capped at 5000 triangles: the tolerance 10 is missed by" in line, line
+    line = next(line for line in done.stdout.splitlines() if line.split()[0] == "2")
+    assert "no: capped at 5,000 triangles, missed by" in line, line

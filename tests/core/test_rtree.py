@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: GPL-2.0-or-later
 """The R*trees packed in bulk, here or in a worker's file."""
+import os
 import sqlite3
 
 import numpy as np
@@ -8,6 +9,7 @@ import pytest
 from core import Cancelled
 from core.geopackage import rtree
 from core.geopackage.parts import Loaded
+from core.safe_output import run_directory
 
 
 def shadow_tables(con, name):
@@ -53,19 +55,21 @@ def test_a_tree_packed_into_a_file_by_a_worker_is_the_tree_packed_here(n, tmp_pa
     for name in ("here", "there"):
         con.execute(f"CREATE VIRTUAL TABLE {name} USING rtree(id, minx, maxx, miny, maxy)")
     rtree.bulk_rtree(con, "here", 100, boxes)
-    path = str(tmp_path / "tree.pickle")
-    job = rtree.PackJob(Loaded(boxes), rtree.node_size(con, "there"), 100, path)
-    assert rtree.write_packed(job, lambda: False) == path
-    rtree.fill(con, "there", rtree.packed(path))
+    with run_directory(tmp_path) as run:
+        job = rtree.PackJob(Loaded(boxes), rtree.node_size(con, "there"), 100, run.file("tree.npy"))
+        assert rtree.write_packed(job, lambda: False) == job.path
+        with run.open("tree.npy") as f:
+            rtree.fill(con, "there", rtree.packed(f))
     assert shadow_tables(con, "there") == shadow_tables(con, "here")
     assert con.execute("SELECT count(*) FROM there").fetchone() == (n,)
 
 
 def test_a_cancelled_pack_leaves_no_file(tmp_path):
-    path = tmp_path / "tree.pickle"
-    job = rtree.PackJob(Loaded(rtree.rtree_box(random_boxes(500, 1))), 4032, 1, str(path))
-    with pytest.raises(Cancelled):
-        rtree.write_packed(job, lambda: True)
+    with run_directory(tmp_path) as run:
+        job = rtree.PackJob(Loaded(rtree.rtree_box(random_boxes(500, 1))), 4032, 1, run.file("tree.npy"))
+        with pytest.raises(Cancelled):
+            rtree.write_packed(job, lambda: True)
+        assert os.listdir(run.directory) == ["aht-run"]  # the marker alone
     assert list(tmp_path.iterdir()) == []
 
 

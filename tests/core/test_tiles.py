@@ -8,7 +8,6 @@ import os
 import sqlite3
 import subprocess
 import sys
-import time
 import uuid
 import zipfile
 
@@ -25,6 +24,7 @@ from core.tiling.seams import refine_profile
 from core.tiling.tiles import bounds, plan_tiles, run_tile
 from core.pipeline import build_hierarchy
 from core.parallel.pool import ordered_results, shared_pool
+from core.safe_output import run_directory
 from invariants import check_hierarchy
 from part_files import part_files
 from test_random_terrain import nodata, terrain
@@ -276,31 +276,44 @@ def test_a_tile_file_failing_in_the_writers_workers_leaves_no_output_and_no_part
     """The writer's workers load the tiles' results themselves: one that cannot be read fails the write."""
     plan = plan_tiles(seam_voids, 101, [40, 20])
     parts = {}
-    for task in plan.tasks:
-        parts[task.index] = str(tmp_path / f"tile{task.index}.npz")
-        np.savez(parts[task.index], **run_tile(task).arrays)
-    m = merge_tiles(functools.partial(core.pipeline._load_part, parts), len(parts), plan.dem.shape,
-                    plan.dem.spacing, plan.tolerances, "adaptive", plan.options, 101)
-    with open(parts[len(parts) - 1], "r+b") as f:  # damaged after the merge read it
-        f.truncate(100)
     out = tmp_path / "out" / "failed.gpkg"
     out.parent.mkdir()
-    with pytest.raises(zipfile.BadZipFile, match="not a zip file"):  # numpy's, raised in a worker
-        write_geopackage(out, m, plan.dem, workers=2)
-    assert list(out.parent.iterdir()) == []
+    with run_directory(tmp_path) as run:  # the tiles' results, as the pipeline keeps them
+        for task in plan.tasks:
+            with run.create(f"tile{task.index}.npz") as f:
+                np.savez(f, **run_tile(task).arrays)
+            parts[task.index] = run.file(f"tile{task.index}.npz")
+        m = merge_tiles(functools.partial(core.pipeline._load_part, parts), len(parts), plan.dem.shape,
+                        plan.dem.spacing, plan.tolerances, "adaptive", plan.options, 101)
+        with open(run.path(parts[len(parts) - 1].name), "r+b") as f:  # damaged after the merge read it
+            f.truncate(100)
+        with pytest.raises(zipfile.BadZipFile, match="not a zip file"):  # numpy's, raised in a worker
+            write_geopackage(out, m, plan.dem, workers=2)
+    assert list(out.parent.iterdir()) == [] and os.listdir(tmp_path) == ["out"]
 
 
-def test_a_long_run_keeps_its_tile_files_from_the_stale_part_clean_up(seam_voids, tmp_path, monkeypatch):
-    """The writer's start removes part files untouched for STALE_SECONDS: the run's own tile results,
-    written minutes (here: seconds) before, must not look like a killed run's."""
-    import core.safe_output
-    monkeypatch.setattr(core.safe_output, "STALE_SECONDS", 1.0)
-    monkeypatch.setattr(core.pipeline, "TOUCH_SECONDS", 0.1)
-    started = []
+def test_a_tiled_run_keeps_its_tile_files_and_the_writers_parts_in_one_private_directory(
+        seam_voids, tmp_path, monkeypatch):
+    """The tiles' results and the writer's part files wait in one directory of the run's (safe_output),
+    which the writer does not take for a killed run's: its process is this one."""
+    from core.safe_output import RunDirectory
+    made, seen = [], set()
+    real = RunDirectory.made.__func__
+
+    def spy(cls, folder, log=lambda message: None):
+        made.append(real(cls, folder, log))
+        return made[-1]
+    monkeypatch.setattr(RunDirectory, "made", classmethod(spy))
+
+    def progress(fraction):
+        if made and os.path.isdir(made[0].directory):  # not after the end: then it is gone
+            seen.update(os.listdir(made[0].directory))
     out = tmp_path / "long.gpkg"
-    write_tiled(seam_voids, out, [40, 20, 10], 64, progress=lambda f: started.append(time.monotonic()))
-    assert started[-1] - started[0] > 1.0, "the run was too short to test anything"
+    write_tiled(seam_voids, out, [40, 20, 10], 64, workers=2, progress=progress)
+    assert len(made) == 1 and oct(os.stat(out).st_mode & 0o777) != "0o700"
+    assert {"aht-run", "tile-0.npz", "long.gpkg"} <= seen and any(name.endswith(".sqlite") for name in seen), seen
     assert read_geopackage(out).levels[-1].n_triangles > 0 and not part_files(tmp_path)
+    assert os.listdir(tmp_path) == ["long.gpkg"]
 
 
 @pytest.fixture
@@ -390,7 +403,7 @@ def test_the_cli_runs_tiles_and_refuses_a_scheduler_without_them(seam_voids, tmp
                            "--tile-size", "101", "--workers", "2"], cwd=REPO, capture_output=True, text=True,
                           env=env, stdin=subprocess.DEVNULL)
     assert done.returncode == 0, done.stderr
-    assert "level 2: tolerance 20" in done.stdout
+    assert [line.split()[:2] for line in done.stdout.splitlines()[1:3]] == [["1", "40"], ["2", "20"]]
     untiled = subprocess.run([sys.executable, "-m", "core", seam_voids, str(tmp_path / "untiled.gpkg"), "--tolerances",
                               "40,20", "--workers", "2"], cwd=REPO, capture_output=True, text=True, env=env,
                              stdin=subprocess.DEVNULL)  # without tiles, workers bind the rows

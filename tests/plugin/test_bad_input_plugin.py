@@ -47,6 +47,9 @@ def undeclared(shown, file):
 # 1.2 s of CPU, so each case runs once, with no file at OUTPUT ("fresh") or an earlier result there
 # ("existing"), alternating so that each stage that can refuse (QGIS's parameter checks, the
 # algorithm's checks, the reading of the DEM, the output) is tried with both.
+# How the plugin names a parameter in a core message: the dialog's label, then the parameter.
+TOL, CAP = r"Tolerances \(TOLERANCES\): ", r"Maximum triangles per level \(MAX_TRIANGLES\): "
+PCT = r"Percentage of the triangle's largest error \(PERCENT\): "
 CASES = {
     # the DEM: refused by QGIS, which cannot load it
     "missing-file": Case({"INPUT": "{inputs}/missing.tif"},
@@ -85,29 +88,29 @@ CASES = {
                                  r"Raster > Extraction > Clip\) or resample it", BOTH),
     # tolerances (test_qgis_process.py runs the increasing and non-numeric ones)
     "tolerances-empty": Case({"TOLERANCES": ""},
-                             r"TOLERANCES: expected one or more heights such as '80, 40, 20, 10', got nothing",
+                             TOL + r"expected one or more heights such as '80, 40, 20, 10', got nothing",
                              EXISTING),
-    "tolerances-zero": Case({"TOLERANCES": "80,0"}, r"TOLERANCES: expected positive heights, got '0'", FRESH),
-    "tolerances-negative": Case({"TOLERANCES": "80,-5"}, r"TOLERANCES: expected positive heights, got '-5'",
+    "tolerances-zero": Case({"TOLERANCES": "80,0"}, TOL + r"expected positive heights, got '0'", FRESH),
+    "tolerances-negative": Case({"TOLERANCES": "80,-5"}, TOL + r"expected positive heights, got '-5'",
                                 EXISTING),
     "tolerances-repeated": Case({"TOLERANCES": "80,40,40"},
-                                r"TOLERANCES: 40 appears twice \(read as 80, 40, 40\): each level needs its own "
+                                TOL + r"40 appears twice \(read as 80, 40, 40\): each level needs its own "
                                 r"tolerance", FRESH),
     "tolerances-17-levels": Case({"TOLERANCES": ",".join(str(10 * k) for k in range(17, 0, -1))},
-                                 r"TOLERANCES: at most 16 levels, got 17", EXISTING),
+                                 TOL + r"at most 16 levels, got 17", EXISTING),
     # options (test_qgis_process.py runs PERCENT 0)
     "max-triangles-negative": Case({"MAX_TRIANGLES": "-5"},
-                                   r"MAX_TRIANGLES: expected whole numbers from 0 \(no cap\) to 2147483647, "
+                                   CAP + r"expected whole numbers from 0 \(no cap\) to 2147483647, "
                                    r"got '-5'", EXISTING),
     # issue 12: caps below the start, not whole, too large; bands not whole; enums out of range
-    "max-triangles-1": Case({"MAX_TRIANGLES": "1"}, r"MAX_TRIANGLES: the start has \d+ triangles \(level 1 "
-                                                    r"cannot have fewer\): expected 0 \(no cap\) or at least \d+, "
-                                                    r"got 1", FRESH),
-    "max-triangles-3": Case({"MAX_TRIANGLES": "3"}, r"MAX_TRIANGLES: the start has \d+ triangles", EXISTING),
-    "max-triangles-2.5": Case({"MAX_TRIANGLES": "2.5"}, r"MAX_TRIANGLES: expected whole numbers .* got '2\.5'",
+    "max-triangles-1": Case({"MAX_TRIANGLES": "1"},
+                            CAP + r"the start has \d+ triangles \(level 1 cannot have fewer\): expected 0 "
+                                  r"\(no cap\) or at least \d+, got 1", FRESH),
+    "max-triangles-3": Case({"MAX_TRIANGLES": "3"}, CAP + r"the start has \d+ triangles", EXISTING),
+    "max-triangles-2.5": Case({"MAX_TRIANGLES": "2.5"}, CAP + r"expected whole numbers .* got '2\.5'",
                               FRESH),
     "max-triangles-2^32+1": Case({"MAX_TRIANGLES": "4294967297"},
-                                 r"MAX_TRIANGLES: expected whole numbers from 0 \(no cap\) to 2147483647, got "
+                                 CAP + r"expected whole numbers from 0 \(no cap\) to 2147483647, got "
                                  r"'4294967297'", EXISTING),
     "max-triangles-decreasing": Case({"MAX_TRIANGLES": "5000,1000"}, r"caps that do not decrease", FRESH),
     "band-1.5": Case({"BAND": "1.5"}, r"BAND: expected a whole number such as 1, got '1\.5'", EXISTING),
@@ -124,13 +127,14 @@ CASES = {
                          r"got \(1e-200, 1e-200\)", EXISTING),
     "pixel-1e154": Case({"INPUT": "{inputs}/huge_px.tif"},
                         r"huge_px\.tif: expected post spacings from 1e-06 to 1e\+09 ground units", FRESH),
-    "name-too-long": Case({"INPUT": "{inputs}/huge.vrt", "OUTPUT": "{out}/" + "t" * 245 + ".gpkg"},
-                          r"the file name t+\.gpkg is too long \(250 characters\)", FRESH),
+    # 256 characters, more than a file name may have (a run's part file has the same name, in its own folder)
+    "name-too-long": Case({"INPUT": "{inputs}/huge.vrt", "OUTPUT": "{out}/" + "t" * 251 + ".gpkg"},
+                          r"the file name t+\.gpkg is too long \(256 characters\)", FRESH),
     "output-under-a-file": Case({"OUTPUT": "{inputs}/dem.tif/tin.gpkg"},
                                 r"/dem\.tif is a file, not a folder: choose an output in a folder", FRESH),
-    "percent-minus-5": Case({"PERCENT": "-5"}, r"PERCENT: expected a number in \(0, 100\], got -5", FRESH),
-    "percent-0": Case({"PERCENT": "0"}, r"PERCENT: expected a number in \(0, 100\], got 0", FRESH),
-    "percent-150": Case({"PERCENT": "150"}, r"PERCENT: expected a number in \(0, 100\], got 150", EXISTING),
+    "percent-minus-5": Case({"PERCENT": "-5"}, PCT + r"expected a number in \(0, 100\], got -5", FRESH),
+    "percent-0": Case({"PERCENT": "0"}, PCT + r"expected a number in \(0, 100\], got 0", FRESH),
+    "percent-150": Case({"PERCENT": "150"}, PCT + r"expected a number in \(0, 100\], got 150", EXISTING),
     # the output
     "output-is-a-folder": Case({}, r"/tin\.gpkg is a folder: expected the path of a \.gpkg file", FRESH),
     # os.access() lets root write anywhere; /proc takes no new file, even from root. With a DEM that
@@ -411,6 +415,9 @@ def test_odd_but_valid_dems_triangulate(runs, name):
         assert len(warnings) == 1 and warnings[0].startswith("no CRS: output will have no CRS"), warnings
         assert query(output, "SELECT DISTINCT srs_id FROM gpkg_geometry_columns") == [(-1,)]
         assert query(output, "SELECT crs FROM header") == [("",)]
+    elif name in ("two-by-two", "constant"):  # nothing to split: each level is told to add nothing
+        assert [w.split(" (")[0] for w in warnings] == [f"level {k}" for k in range(1, len(levels) + 1)], warnings
+        assert "no more triangles than the start" in warnings[0] and "adds nothing" in warnings[-1], warnings
     else:
         assert warnings == [], warnings
         assert query(output, "SELECT crs FROM header")[0][0] != ""

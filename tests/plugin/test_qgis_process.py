@@ -111,7 +111,7 @@ def test_a_capped_level_is_reported(run_algorithm, tmp_path):
     output = tmp_path / "capped.gpkg"
     done, answer = run_algorithm(INPUT=SAMPLE_DEM, TOLERANCES="40,5", MAX_TRIANGLES=1000, OUTPUT=output)
     assert done.returncode == 0, done.stdout + done.stderr
-    assert any("capped at 1000 triangles" in line for line in answer["log"]["info"]), answer["log"]
+    assert any("capped at 1,000 triangles" in line for line in answer["log"]["info"]), answer["log"]
     assert (0,) in query(output, "SELECT met FROM levels")
 
 

@@ -1,22 +1,26 @@
 # SPDX-License-Identifier: GPL-2.0-or-later
 """Issue 12 through qgis_process: input = output, signals mid-write, a full disk, an immutable
-output, undeclared voids, per-level caps. The single-run refusals (odd geotransforms, long names,
-caps, bands, enums) are cases of test_bad_input_plugin.py; the command line's side is
-tests/core/test_robustness.py."""
+output, undeclared voids, per-level caps; and issue 31's: the run's private directory (a killed
+run's removed by the next run, a live one's kept, the user's files that look like part files never
+touched, by any algorithm). The single-run refusals (odd geotransforms, long names, caps, bands,
+enums) are cases of test_bad_input_plugin.py; the command line's side is tests/core/test_robustness.py
+and tests/core/test_part_files.py."""
 import json
 import os
 import shutil
 import signal
 import subprocess
-import time
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 from osgeo import gdal, osr
 
-from part_files import part_files, wait_for_part_file
+from part_files import check_look_alikes, look_alikes, part_files, run_marker, wait_for_part_file
 from plugin_env import ALGORITHM, DEM_DIR, QGIS_PROCESS, SAMPLE_DEM, headless_env, query
 
+REPO = Path(__file__).resolve().parents[2]
 BIG_DEM = DEM_DIR / "N44W072.hgt"
 OLD = b"the previous result, which a failed run must leave alone\n" * 50
 
@@ -60,21 +64,68 @@ def test_sigterm_during_the_write_cancels_cleanly(profile, tmp_path):
 
 @pytest.mark.skipif(not BIG_DEM.is_file(), reason="needs the shared DEM N44W072.hgt")
 def test_after_a_sigkill_the_next_run_removes_the_stale_part_file(profile, run_algorithm, tmp_path):
-    from core.safe_output import STALE_SECONDS
-
+    """What a SIGKILL leaves is the run's directory, marked with its process: the next run removes it
+    (the process is gone), not another live run's, and no file of the user's, whatever its name."""
     target = old_output(tmp_path)
+    kept = look_alikes(tmp_path)
     run = start(profile, INPUT=BIG_DEM, TOLERANCES="40,20,10,5", OUTPUT=target)
     wait_for_part_file(run, tmp_path)
     run.kill()
     run.communicate(timeout=60)
     left = part_files(tmp_path)
-    assert left and target.read_bytes() == OLD
-    stale = time.time() - STALE_SECONDS - 60
-    for name in left:
-        os.utime(tmp_path / name, (stale, stale))
-    done, answer = run_algorithm(INPUT=SAMPLE_DEM, TOLERANCES="80", OUTPUT=target)
+    assert len(left) == 1 and target.read_bytes() == OLD
+    assert run_marker(tmp_path, left[0])["pid"] == run.pid
+    live = LiveRunDirectory(tmp_path)
+    try:
+        done, answer = run_algorithm(INPUT=SAMPLE_DEM, TOLERANCES="80", OUTPUT=target)
+        assert done.returncode == 0, done.stdout + done.stderr
+        assert part_files(tmp_path) == [os.path.basename(live.directory)]
+    finally:
+        live.process.kill()
+        live.process.wait()
+    check_look_alikes(tmp_path, kept)
+    assert sorted(os.listdir(tmp_path)) == sorted(["tin.gpkg", os.path.basename(live.directory), *kept])
+
+
+class LiveRunDirectory:
+    """A process that holds a run's directory in `folder` as a run that goes on does."""
+
+    def __init__(self, folder):
+        code = ("import sys, time; sys.path.insert(0, sys.argv[1]); from core.safe_output import RunDirectory; "
+                "print(RunDirectory.made(sys.argv[2]).directory, flush=True); time.sleep(600)")
+        self.process = subprocess.Popen([sys.executable, "-c", code, str(REPO), str(folder)], stdout=subprocess.PIPE,
+                                        text=True)
+        self.directory = self.process.stdout.readline().strip()
+
+
+@pytest.mark.parametrize("algorithm", ["hierarchicaltin", "hierarchicaltin tiled", "extracttin", "sampleheights",
+                                       "exportmesh"])
+def test_the_users_look_alike_files_survive_every_algorithm(qgis_process, algorithm, tmp_path):
+    hierarchy = tmp_path / "in" / "h.gpkg"
+    hierarchy.parent.mkdir()
+    done = qgis_process("--json", "run", ALGORITHM, "--", f"INPUT={SAMPLE_DEM}", "TOLERANCES=80,40",
+                        f"OUTPUT={hierarchy}")
     assert done.returncode == 0, done.stdout + done.stderr
-    assert os.listdir(tmp_path) == ["tin.gpkg"]
+    points = tmp_path / "in" / "points.geojson"
+    point = {"type": "Feature", "properties": {"name": "a"},
+             "geometry": {"type": "Point", "coordinates": [-71.3, 44.27]}}
+    points.write_text(json.dumps({"type": "FeatureCollection", "features": [point]}))
+    out = tmp_path / "out"
+    out.mkdir()
+    kept = look_alikes(out)
+    parameters, output = {
+        "hierarchicaltin": (dict(INPUT=SAMPLE_DEM, TOLERANCES="80,40", OUTPUT=out / "o.gpkg"), "o.gpkg"),
+        "hierarchicaltin tiled": (dict(INPUT=SAMPLE_DEM, TOLERANCES="80,40", TILE_SIZE=64, WORKERS=2,
+                                       OUTPUT=out / "o.gpkg"), "o.gpkg"),
+        "extracttin": (dict(HIERARCHY=hierarchy, LEVEL=2, OUTPUT=out / "o.gpkg"), "o.gpkg"),
+        "sampleheights": (dict(HIERARCHY=hierarchy, INPUT=points, OUTPUT=out / "o.gpkg"), "o.gpkg"),
+        "exportmesh": (dict(HIERARCHY=hierarchy, LEVEL=2, OUTPUT=out / "o.2dm"), "o.2dm"),
+    }[algorithm]
+    done = qgis_process("--json", "run", f"aht:{algorithm.split()[0]}", "--",
+                        *(f"{name}={value}" for name, value in parameters.items()))
+    assert done.returncode == 0, done.stdout + done.stderr
+    check_look_alikes(out, kept)
+    assert sorted(os.listdir(out)) == sorted([output, *kept])
 
 
 @pytest.mark.skipif(os.geteuid() != 0, reason="mounting a small tmpfs needs root")
@@ -141,5 +192,5 @@ def test_per_level_caps_and_a_capped_level_is_never_worse(run_algorithm, tmp_pat
     assert all(n <= cap for (_, n, _, _, _), cap in zip(rows, (800, 1500, 2500, 4000))), rows
     assert [met for *_, met in rows][-1] == 0
     said = answer["log"]["info"]
-    assert any("capped at 4000 triangles: the tolerance is missed by" in line for line in said), said
+    assert any("capped at 4,000 triangles: the tolerance is missed by" in line for line in said), said
     assert json.loads(query(output, "SELECT options FROM header")[0][0])["max_triangles"] == [800, 1500, 2500, 4000]

@@ -55,4 +55,4 @@ def test_progress_counts_tiles_and_a_cancel_stops_the_workers(profile, tmp_path)
 def test_a_bad_tile_size_is_refused_in_one_line(run_algorithm, tmp_path):
     done, _ = run_algorithm(INPUT=SAMPLE_DEM, TOLERANCES="80,40", TILE_SIZE=1, OUTPUT=tmp_path / "x.gpkg")
     assert done.returncode != 0
-    assert "TILE_SIZE: expected a whole number of posts >= 2, got 1" in done.stdout + done.stderr
+    assert "Tile size (TILE_SIZE): expected a whole number of posts >= 2, got 1" in done.stdout + done.stderr

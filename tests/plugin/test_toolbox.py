@@ -1,7 +1,9 @@
 # SPDX-License-Identifier: GPL-2.0-or-later
-"""The algorithm as the Processing toolbox, the batch interface, models and processing.run() drive it:
-layers added only when asked, styled with a legend; stage texts and levels as they are done; cancel."""
+"""The algorithm as Python and the Processing framework drive it (processing.run(), runAndLoadResults(),
+algorithm.run()): layers added only when asked, styled with a legend; stage texts and levels as they are
+done; cancel. The desktop's own dialogs, batch interface and models are tests/desktop's."""
 import json
+import re
 import subprocess
 from pathlib import Path
 from urllib.parse import urlparse
@@ -23,31 +25,42 @@ def toolbox_run(profile, **spec):
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
+def default_renderers(path):
+    """{table: (renderer type, attribute)} of the default styles the GeoPackage holds."""
+    found = {}
+    for table, qml in query(path, "SELECT f_table_name, styleQML FROM layer_styles WHERE useAsDefault"):
+        renderer = re.search(r"<renderer-v2 [^>]*>", qml).group(0)
+        kind, attribute = re.search(r'type="([^"]*)"', renderer), re.search(r'attr="([^"]*)"', renderer)
+        found[table] = (kind.group(1), attribute.group(1).replace("&quot;", '"') if attribute else None)
+    return found
+
+
 def parameters(output, tolerances="80,40,20", **more):
     return dict({"INPUT": str(SAMPLE_DEM), "TOLERANCES": tolerances, "OUTPUT": str(output)}, **more)
 
 
-def test_layers_load_when_the_destination_asks_styled_with_a_legend(profile, tmp_path):
+def test_run_and_load_results_loads_the_layers_styled_with_a_legend(profile, tmp_path):
+    # processing.runAndLoadResults() asks for loading itself, through the vector destination OUTPUT
+    # (as it does for QGIS's own algorithms): nothing here builds that request by hand.
     output = tmp_path / "washington.gpkg"
-    report = toolbox_run(profile, parameters=parameters(output), load=True)
+    report = toolbox_run(profile, parameters=parameters(output), via="processing.runAndLoadResults")
     assert report["ok"], report["messages"]
     assert report["results"] == {"OUTPUT": str(output), "LEVELS": 3, "FINEST": f"{output}|layername=level_3"}
     layers = {layer["source"].split("layername=")[1]: layer for layer in report["layers"]}
     assert sorted(layers) == ["level_1", "level_2", "level_3", "levels", "points"]
+    stored = default_renderers(output)
     for k, tolerance in enumerate((80, 40, 20), 1):
         level = layers[f"level_{k}"]
         assert level["name"] == f"washington level {k} ({tolerance} m)"
-        # A legend of classes in metres, from a quarter of the tolerance to above it (capped).
-        assert level["renderer"] == "graduatedSymbol" and level["attribute"] == "max_error"
-        bounds = [(low, high) for low, high, _ in level["ranges"]]
-        assert bounds[:4] == [(0, tolerance / 4), (tolerance / 4, tolerance / 2), (tolerance / 2, 3 * tolerance / 4),
-                              (3 * tolerance / 4, tolerance)], bounds
-        assert "capped" in level["ranges"][4][2]
+        # The style the GeoPackage holds as the level's default (what the core wrote), with a legend.
+        assert (level["renderer"], level.get("attribute")) == stored[f"level_{k}"]
+        assert level["renderer"] == "graduatedSymbol" and len(level["ranges"]) >= 4
+        assert all(label for _, _, label in level["ranges"]), level["ranges"]
         assert level["expressions"] == [], "data-defined colours draw three times slower"
         assert level["features"] >= 2
     # The post-processors ran (they would silently not, were their Python objects collected):
-    # the points got their rule-based style, and only the finest level starts visible.
-    assert layers["points"]["renderer"] == "RuleRenderer"
+    # the points got their style, and only the finest level starts visible.
+    assert (layers["points"]["renderer"], layers["points"].get("attribute")) == stored["points"]
     assert [layers[f"level_{k}"]["visible"] for k in (1, 2, 3)] == [False, False, True]
     assert not layers["points"]["visible"]
     assert layers["levels"]["features"] == 3
@@ -55,21 +68,13 @@ def test_layers_load_when_the_destination_asks_styled_with_a_legend(profile, tmp
 
 
 def test_nothing_loads_when_the_destination_does_not_ask(profile, tmp_path):
-    # A project in the context, but a plain path: batch runs with "Load layers on completion"
-    # unticked, and models whose TIN is an intermediate step, pass the output like this.
+    # A project in the context, but a plain path, as processing.run() and a model's intermediate
+    # output give it: QGIS's post-processing then has nothing to load.
     output = tmp_path / "quiet.gpkg"
-    report = toolbox_run(profile, parameters=parameters(output), load=False)
+    report = toolbox_run(profile, parameters=parameters(output))
     assert report["ok"], report["messages"]
     assert report["layers"] == []
     assert output.is_file()
-
-
-def test_a_temporary_output_names_its_layers_after_the_dem(profile):
-    report = toolbox_run(profile, parameters=parameters("TEMPORARY_OUTPUT", "80,40"), load=True)
-    assert report["ok"], report["messages"]
-    names = sorted(layer["name"] for layer in report["layers"])
-    assert names == ["mount_washington_srtm3 level 1 (80 m)", "mount_washington_srtm3 level 2 (40 m)",
-                     "mount_washington_srtm3 levels", "mount_washington_srtm3 points"], names
 
 
 def test_stage_texts_levels_as_they_finish_and_a_bar_that_moves_while_writing(profile, tmp_path):
@@ -115,7 +120,7 @@ def test_a_series_that_does_not_decrease_is_refused_showing_how_it_was_read(prof
 
 def test_cancel_writes_nothing_and_says_so(profile, tmp_path):
     output = tmp_path / "cancelled.gpkg"
-    report = toolbox_run(profile, parameters=parameters(output), load=True, cancel=True)
+    report = toolbox_run(profile, parameters=parameters(output), via="processing.runAndLoadResults", cancel=True)
     assert not report["ok"]
     assert any(error.startswith("Cancelled") for error in report["messages"]["error"]), report["messages"]
     assert report["layers"] == []

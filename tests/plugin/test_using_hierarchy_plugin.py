@@ -2,6 +2,7 @@
 """aht:extracttin, aht:sampleheights and aht:exportmesh through qgis_process (and the toolbox's way
 for loading a mesh), on hierarchies the plugin built from real DEMs."""
 import json
+import subprocess
 
 import fiona
 import numpy as np
@@ -16,8 +17,8 @@ from core.tools.extract import extract_tin
 from core.tools.locate import locate
 from core.tools.stored import open_hierarchy
 from invariants import check_tin
-from plugin_env import SAMPLE_DEM, query, real_dem
-from test_toolbox import toolbox_run
+from plugin_env import SAMPLE_DEM, gpkg_tables, headless_env, query, real_dem
+from test_toolbox import QGIS_PYTHON_PLUGINS, toolbox_run
 
 TO_UTM_32 = pyproj.Transformer.from_crs("EPSG:4326", "EPSG:32632", always_xy=True)
 
@@ -203,6 +204,29 @@ def test_a_2dm_mesh_loads_in_qgis_with_its_counts_heights_and_3d_renderer(built,
     assert mesh["crs"] == "EPSG:32632" and mesh["renderer_3d"] == "mesh"
 
 
+@pytest.mark.parametrize("project_crs", ["EPSG:4326", "EPSG:32619"])
+def test_a_loaded_mesh_says_how_to_reach_the_3d_view(built, profile, tmp_path, project_crs):
+    # A project opened on a DEM tile stays in its EPSG:4326, which New 3D Map View refuses ("does not support
+    # unprojected coordinate reference systems"): the log names the CRS to set, where, and the menu after it.
+    _, gpkg = built("washington")
+    report = toolbox_run(profile, algorithm="aht:exportmesh", project_crs=project_crs,
+                         parameters={"HIERARCHY": str(gpkg), "TARGET_CRS": "EPSG:32619", "LOAD_MESH": True,
+                                     "OUTPUT": str(tmp_path / "washington.2dm")})
+    assert report["ok"], report["messages"]
+    [mesh] = report["layers"]
+    assert mesh["crs"] == "EPSG:32619" and mesh["renderer_3d"] == "mesh"
+    assert report["project_crs"] == project_crs, "an algorithm must not change the project's CRS"
+    lines = [line for kind in ("info", "warning") for line in report["messages"][kind] if "3D view" in line]
+    menu = "View > 3D Map Views > New 3D Map View"
+    if project_crs == "EPSG:4326":
+        [line] = [line for line in report["messages"]["warning"] if menu in line]
+        assert "set the project CRS to EPSG:32619" in line, line
+        assert "Project > Properties > CRS" in line and "status bar" in line, line
+        assert line.index("EPSG:32619") < line.index(menu), "first the CRS, then the menu"
+    else:
+        assert lines == [f"For a 3D view of the mesh: {menu}"], lines
+
+
 def test_a_geographic_hierarchy_suggests_its_utm_zone_and_meshcontours_runs(built, run, profile, tmp_path):
     _, gpkg = built("washington")
     output = tmp_path / "washington.2dm"
@@ -298,3 +322,40 @@ def test_bad_input_gets_one_clear_line(built, run, tmp_path, case, message):
     if case == "not aht":
         assert "expected a GeoPackage written by aht" in done.stderr
     del dem
+
+
+LOADED_LAYER_RUN = """
+import json, sys
+from qgis.core import QgsApplication, QgsProject, QgsVectorLayer
+app = QgsApplication([], False)
+app.initQgis()
+import processing
+from processing.core.Processing import Processing
+Processing.initialize()
+import aht
+plugin = aht.classFactory(None)
+plugin.initProcessing()
+hierarchy, out = sys.argv[1], sys.argv[2]
+layer = QgsVectorLayer(hierarchy + "|layername=level_2", "loaded level 2", "ogr")
+QgsProject.instance().addMapLayer(layer)
+results = {}
+for how, value in (("object", layer), ("id", layer.id()), ("name", layer.name())):
+    target = out + how + ".gpkg"
+    results[how] = processing.run("aht:extracttin", {"HIERARCHY": value, "LEVEL": 3, "OUTPUT": target})["OUTPUT"]
+print(json.dumps(results))
+"""
+
+
+def test_a_loaded_level_layer_serves_as_the_hierarchy(built, profile, tmp_path):
+    """HIERARCHY offers the loaded layers: a level_N layer of an aht GeoPackage, as the dialog passes
+    it (the layer), by its id or by its name, stands for its file."""
+    _, hierarchy = built("washington")
+    plugins = profile / "profiles" / "default" / "python" / "plugins"
+    done = subprocess.run(["/usr/bin/python3", "-c", LOADED_LAYER_RUN, str(hierarchy), str(tmp_path / "via_")],
+                          capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL,
+                          env=headless_env(profile, PYTHONPATH=f"{plugins}:{QGIS_PYTHON_PLUGINS}"))
+    assert done.returncode == 0, done.stdout + done.stderr
+    results = json.loads(done.stdout.strip().splitlines()[-1])
+    level_3 = query(hierarchy, "SELECT count(*) FROM level_3")[0][0]
+    for how in ("object", "id", "name"):
+        assert query(results[how], "SELECT count(*) FROM " + gpkg_tables(results[how])[0]) == [(level_3,)], how

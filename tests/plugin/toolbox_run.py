@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-2.0-or-later
-"""Runs aht:hierarchicaltin the way the Processing toolbox does, then prints what the project got, as JSON.
+"""Runs aht:hierarchicaltin as Python and the Processing framework do, then prints what the project got, as JSON.
 
 test_toolbox.py runs it in a process of its own: PYTHONPATH holds the unpacked plugin (the folder
 with aht/ in it) and QGIS's own Python plugins (for `processing`), QGIS_CUSTOM_CONFIG_PATH a
@@ -7,18 +7,20 @@ throwaway profile.
 
     toolbox_run.py SPEC
 
-SPEC is JSON: {"parameters": {...}, "load": true|false, "cancel": false, "cancel_at": percent,
-"via": "run" | "processing.run",
-"algorithm": "aht:hierarchicaltin" (the default) or another of the provider's}.
-"load" wraps OUTPUT as the dialog does when "Open output file after running algorithm" is ticked
-(a QgsProcessingOutputLayerDefinition whose destinationProject is the project); OUTPUT
-"TEMPORARY_OUTPUT" stays as it is.
+SPEC is JSON: {"parameters": {...}, "cancel": false, "cancel_at": percent,
+"via": "run" | "processing.run" | "processing.runAndLoadResults",
+"algorithm": "aht:hierarchicaltin" (the default) or another of the provider's,
+"project_crs": the project's CRS before the run, e.g. "EPSG:4326" (a project opened on a DEM tile)}.
+"run" is algorithm.run() then Processing's post-processing (what loads on completion, loaded), with the
+parameters as given; processing.runAndLoadResults() asks for the output to be loaded itself, as QGIS's
+own algorithms' outputs are. What the desktop's dialogs and batch interface load is the desktop tier's
+(tests/desktop), which drives the real ones.
 """
 import json
 import sys
 
-from qgis.core import (QgsApplication, QgsMeshDatasetIndex, QgsMeshLayer, QgsProcessingContext, QgsProcessingFeedback,
-                       QgsProcessingOutputLayerDefinition, QgsProject, QgsRenderContext)
+from qgis.core import (QgsApplication, QgsCoordinateReferenceSystem, QgsMeshDatasetIndex, QgsMeshLayer,
+                       QgsProcessingContext, QgsProcessingFeedback, QgsProject, QgsRenderContext)
 
 
 class RecordingFeedback(QgsProcessingFeedback):
@@ -88,6 +90,8 @@ def main(spec):
     algorithm = QgsApplication.processingRegistry().createAlgorithmById(algorithm_id)
 
     project = QgsProject.instance()
+    if spec.get("project_crs"):
+        project.setCrs(QgsCoordinateReferenceSystem(spec["project_crs"]))
     context = QgsProcessingContext()
     context.setProject(project)
     feedback = RecordingFeedback()
@@ -96,12 +100,11 @@ def main(spec):
     if spec.get("cancel_at"):  # cancel mid-run, once the bar reaches this percentage
         feedback.progressChanged.connect(lambda percent: percent >= spec["cancel_at"] and feedback.cancel())
     parameters = dict(spec["parameters"])
-    if spec.get("load"):
-        parameters["OUTPUT"] = QgsProcessingOutputLayerDefinition(parameters["OUTPUT"], project)
-    if spec.get("via") == "processing.run":
+    if spec.get("via") in ("processing.run", "processing.runAndLoadResults"):
         import processing
+        call = processing.run if spec["via"] == "processing.run" else processing.runAndLoadResults
         try:
-            results, ok = processing.run(algorithm_id, parameters, context=context, feedback=feedback), True
+            results, ok = call(algorithm_id, parameters, context=context, feedback=feedback), True
         except Exception as error:  # broad on purpose: whatever fails, the report says what
             results, ok = {}, False
             feedback.messages["error"].append(str(error))
@@ -113,6 +116,7 @@ def main(spec):
     report = {"ok": ok, "results": {key: value for key, value in (results or {}).items()},
               "messages": feedback.messages, "progress": feedback.progress,
               "layers": [describe(node) for node in project.layerTreeRoot().findLayers()],
+              "project_crs": project.crs().authid(),
               "tags": algorithm.tags(), "help_url": algorithm.helpUrl(), "group": algorithm.group(),
               "short_description": algorithm.shortDescription(),
               "outputs": [output.name() for output in algorithm.outputDefinitions()]}

@@ -95,6 +95,36 @@ def kill_a_worker(run, stage, folder, target, timeout=300):
     return seen, time.monotonic()
 
 
+def ended_after_killing_a_worker(run, stage, folder, target):
+    """Kill a worker at `stage` (kill_a_worker) and wait for the run to end. Returns (the workers seen,
+    its stdout, its stderr, the seconds from the kill to its end)."""
+    try:
+        seen, killed = kill_a_worker(run, stage, folder, target)
+        out, err = run.communicate(timeout=BOUND)
+        return seen, out, err, time.monotonic() - killed
+    finally:
+        reap(run)
+
+
+def workers_at_work(run, timeout=300):
+    """Wait until the run has had two workers and still has one, half a second into their work;
+    returns every worker seen."""
+    deadline = time.monotonic() + timeout
+    seen = set()
+    while not (len(seen) >= 2 and workers(run.pid)) and time.monotonic() < deadline and run.poll() is None:
+        seen |= workers(run.pid)
+        time.sleep(0.05)
+    time.sleep(0.5)
+    return seen | workers(run.pid)
+
+
+def reap(run):
+    """A run a test has done with, killed if it still runs (a failed test leaves nothing behind)."""
+    if run.poll() is None:
+        run.kill()
+        run.communicate()
+
+
 def assert_no_worker_left(pids, wait=10.0):
     deadline = time.monotonic() + wait
     while any(alive(p) for p in pids) and time.monotonic() < deadline:

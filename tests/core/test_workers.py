@@ -18,8 +18,8 @@ import data
 from core.errors import InputError
 from core.parallel import pool
 from core.parallel.pool import check_workers, ordered_results, pool_size, run_tasks
-from lost_workers import (BOUND, HAS_PROC, LOST, OLD, alive, assert_no_worker_left, kill_a_worker,
-                          workers)
+from lost_workers import (BOUND, HAS_PROC, LOST, OLD, alive, assert_no_worker_left,
+                          ended_after_killing_a_worker, reap, workers, workers_at_work)
 
 REPO = Path(__file__).resolve().parents[2]
 BIG_DEM = data.DEM_DIR / "N44W072.hgt"
@@ -69,14 +69,7 @@ def test_a_worker_killed_ends_the_run_in_seconds_with_one_line(tmp_path, stage, 
     target = tmp_path / "tin.gpkg"
     target.write_bytes(OLD)
     run = start_cli(target, *extra)
-    try:
-        seen, killed = kill_a_worker(run, stage, tmp_path, target)
-        out, err = run.communicate(timeout=BOUND)
-        took = time.monotonic() - killed
-    finally:
-        if run.poll() is None:
-            run.kill()
-            run.communicate()
+    seen, out, err, took = ended_after_killing_a_worker(run, stage, tmp_path, target)
     print(f"\n{stage} {' '.join(extra) or 'untiled'}: the run ended {took:.1f} s after the kill")
     assert run.returncode == 1, err
     assert err.strip().splitlines()[-1] == f"error: {LOST}", err
@@ -94,22 +87,14 @@ def test_sigterm_with_workers_during_the_write_cancels_in_seconds(tmp_path, grou
     target.write_bytes(OLD)
     run = start_cli(target, session=group)
     try:
-        deadline = time.monotonic() + 300
-        seen = set()
-        while not (len(seen) >= 2 and workers(run.pid)) and time.monotonic() < deadline and run.poll() is None:
-            seen |= workers(run.pid)
-            time.sleep(0.05)
-        time.sleep(0.5)
-        seen |= workers(run.pid)
+        seen = workers_at_work(run)
         if group:
             os.killpg(run.pid, signal.SIGTERM)
         else:
             run.send_signal(signal.SIGTERM)
         out, err = run.communicate(timeout=BOUND)
     finally:
-        if run.poll() is None:
-            run.kill()
-            run.communicate()
+        reap(run)
     assert run.returncode == 128 + signal.SIGTERM, err
     assert err.strip().splitlines()[-1] == "cancelled: nothing was written", err
     assert os.listdir(tmp_path) == ["tin.gpkg"] and target.read_bytes() == OLD

@@ -7,13 +7,13 @@ DEM in tiles are refused before any work; more workers than tiles start no more 
 tiles, and the log says so. The command line's side: tests/core/test_workers.py."""
 import signal
 import subprocess
-import time
 
 import numpy as np
 import pytest
 from osgeo import gdal
 
-from lost_workers import BOUND, HAS_PROC, LOST, OLD, assert_no_worker_left, kill_a_worker, workers
+from lost_workers import (BOUND, HAS_PROC, LOST, OLD, assert_no_worker_left, ended_after_killing_a_worker,
+                          reap, workers_at_work)
 from plugin_env import ALGORITHM, DEM_DIR, QGIS_PROCESS, SAMPLE_DEM, headless_env
 
 BIG_DEM = DEM_DIR / "N44W072.hgt"
@@ -36,14 +36,7 @@ def test_a_worker_killed_ends_the_run_in_seconds_with_one_line(profile, tmp_path
     target = tmp_path / "tin.gpkg"
     target.write_bytes(OLD)
     run = start(profile, INPUT=BIG_DEM, TOLERANCES="40,20,10", TILE_SIZE=tile_size, WORKERS=2, OUTPUT=target)
-    try:
-        seen, killed = kill_a_worker(run, stage, tmp_path, target)
-        out, err = run.communicate(timeout=BOUND)
-        took = time.monotonic() - killed
-    finally:
-        if run.poll() is None:
-            run.kill()
-            run.communicate()
+    seen, out, err, took = ended_after_killing_a_worker(run, stage, tmp_path, target)
     print(f"\nqgis_process {stage}, TILE_SIZE={tile_size}: the run ended {took:.1f} s after the kill")
     said = out + err
     assert run.returncode != 0, said
@@ -61,18 +54,11 @@ def test_sigterm_with_workers_during_the_write_cancels_in_seconds(profile, tmp_p
     target.write_bytes(OLD)
     run = start(profile, INPUT=BIG_DEM, TOLERANCES="40,20,10", WORKERS=2, OUTPUT=target)
     try:
-        deadline = time.monotonic() + 300
-        seen = set()
-        while len(workers(run.pid)) < 2 and time.monotonic() < deadline and run.poll() is None:
-            time.sleep(0.05)
-        time.sleep(0.5)
-        seen |= workers(run.pid)
+        seen = workers_at_work(run)
         run.send_signal(signal.SIGTERM)
         out, err = run.communicate(timeout=BOUND)
     finally:
-        if run.poll() is None:
-            run.kill()
-            run.communicate()
+        reap(run)
     assert len(seen) >= 2, "the run ended before its workers started"
     assert run.returncode != 0, out + err
     assert "Cancelled: nothing was written" in out + err and "Traceback" not in out + err

@@ -3,6 +3,7 @@
 from qgis.core import (
     QgsCoordinateReferenceSystem,
     QgsProcessingContext,
+    QgsProcessingException,
     QgsProcessingLayerPostProcessorInterface,
     QgsProcessingParameterBoolean,
     QgsProcessingParameterCrs,
@@ -64,6 +65,11 @@ class ExportMesh(HierarchyAlgorithm):
         level = level_of(self, parameters, context, stored)
         fmt = self.FORMATS[self.parameterAsEnum(parameters, self.FORMAT, context)]
         target = self.parameterAsCrs(parameters, self.TARGET_CRS, context)
+        asked = parameters.get(self.TARGET_CRS)
+        if isinstance(asked, str) and asked.strip() and not target.isValid():
+            # QGIS gives an invalid CRS for a code or text it does not know, which would read as "none".
+            raise QgsProcessingException(self.tr("TARGET_CRS: expected a CRS QGIS knows (e.g. EPSG:32619), got {!r}")
+                                         .format(asked))
         output = self.parameterAsFileOutput(parameters, self.OUTPUT, context)
         if Path(QgsProcessingUtils.tempFolder()) in Path(output).parents:
             output = str(Path(output).with_suffix(FORMATS[fmt]))  # a temporary output in the format asked for

@@ -137,6 +137,9 @@ class ExtractTin(HierarchyAlgorithm):
         if not field:
             raise QgsProcessingException(self.tr("TOLERANCE_FIELD: level 0 needs the field of AREAS that holds "
                                                  "each area's tolerance"))
+        if source.fields().lookupField(field) < 0:
+            raise QgsProcessingException(self.tr("TOLERANCE_FIELD: expected a field of AREAS, got {!r}; its fields: {}")
+                                         .format(field, ", ".join(source.fields().names()) or self.tr("none")))
         transform = to_hierarchy_crs(source.sourceCrs(), stored, context, "AREAS")
         areas = []
         for feature in source.getFeatures():

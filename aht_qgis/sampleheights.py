@@ -62,6 +62,14 @@ class SampleHeights(HierarchyAlgorithm):
             geometry = feature.geometry()
             if geometry.isEmpty():
                 continue
+            if QgsWkbTypes.flatType(geometry.wkbType()) != QgsWkbTypes.Point:
+                # A layer declared Point may hold other geometries (GeoPackage allows it with a warning):
+                # refused, not guessed.
+                raise QgsProcessingException(
+                    self.tr("INPUT: feature {} is a {}, expected a point (the layer is declared {}); make its "
+                            "features single points first (Vector geometry > Multipart to singleparts)")
+                    .format(feature.id(), QgsWkbTypes.displayString(geometry.wkbType()),
+                            QgsWkbTypes.displayString(source.wkbType())))
             point = geometry.asPoint() if transform is None else transform.transform(geometry.asPoint())
             x[i], y[i] = point.x(), point.y()
         feedback.setProgress(20)

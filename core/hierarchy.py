@@ -100,6 +100,12 @@ def check_hierarchy(h, dem):
     if tuple(h.shape) != tuple(dem.shape):
         raise InputError(f"the hierarchy is for a {h.shape[0]} x {h.shape[1]} grid, "
                          f"the DEM is {dem.shape[0]} x {dem.shape[1]}: expected the DEM it was built on")
+    check_structure(h)
+
+
+def check_structure(h):
+    """Raise InputError unless h's arrays have their shapes and every index points inside what it
+    indexes (a hierarchy read from a file has no DEM to compare with)."""
     if not h.levels:
         raise InputError("the hierarchy has no level: expected at least one")
     m = h.n_points
@@ -134,6 +140,69 @@ def check_hierarchy(h, dem):
         if n and (level.split.min() < 0 or level.split.max() >= len(SPLIT_NAMES)):
             raise InputError(f"level {k}: expected split codes in 0..{len(SPLIT_NAMES) - 1}")
         above = n
+
+
+def check_consistent(h):
+    """Raise InputError unless h is a triangulation the way the core makes one (check_structure's
+    first): each level uses exactly its points 0 .. n_points - 1, the points new in it have it as
+    their first level, no two points share a post, every triangle is counter-clockwise, each neighbour
+    link is returned across the same edge, and each triangle lies in its parent within a post (its
+    centroid) with every parent refined. What a file read back must be before the tools use it."""
+    rows, cols = h.shape
+    posts = h.point_row.astype(np.int64) * cols + h.point_col
+    if len(np.unique(posts)) != h.n_points:
+        raise InputError("points: expected each on its own post, got two on the same row and col")
+    previous = 0
+    for k, level in enumerate(h.levels, 1):
+        t = level.triangles.astype(np.int64)
+        if level.n_points < previous:
+            raise InputError(f"level {k}: expected n_points of at least the level above's {previous}, "
+                             f"got {level.n_points}")
+        if not (np.bincount(t.ravel(), minlength=level.n_points) > 0).all():
+            raise InputError(f"level {k}: expected its triangles to use every point 1..{level.n_points}")
+        new = h.point_level[previous:level.n_points]
+        if len(new) and (new != k).any() or (k == len(h.levels) and level.n_points != h.n_points):
+            raise InputError(f"level {k}: expected the points {previous + 1}..{level.n_points} to be new in it "
+                             "(points.level) and the finest level to use them all")
+        r, c = h.point_row[t].astype(np.float64), h.point_col[t].astype(np.float64)
+        if not (_orient(r, c, 0, 1, 2) > 0).all():
+            bad = int(np.flatnonzero(_orient(r, c, 0, 1, 2) <= 0)[0])
+            raise InputError(f"level {k}: expected counter-clockwise triangles, got triangle {bad + 1} of the "
+                             f"level with corners {(t[bad] + 1).tolist()} flat or clockwise")
+        tri, edge = np.nonzero(level.neighbours >= 0)
+        other = level.neighbours[tri, edge]
+        a, b = t[tri, edge], t[tri, (edge + 1) % 3]
+        back = (t[other] == b[:, None]) & (np.roll(t[other], -1, axis=1) == a[:, None])
+        back_edge = np.argmax(back, axis=1)
+        if not (back.any(axis=1) & (level.neighbours[other, back_edge] == tri)).all():
+            bad = int(np.flatnonzero(~(back.any(axis=1) & (level.neighbours[other, back_edge] == tri)))[0])
+            raise InputError(f"level {k}: expected neighbours that share the edge and link back, got triangle "
+                             f"{tri[bad] + 1} of the level and its neighbour {other[bad] + 1}")
+        if k > 1:
+            _check_parents(h, h.levels[k - 2], level, k)
+        previous = level.n_points
+
+
+def _orient(r, c, i, j, m):
+    """Twice the signed area of corners i, j, m (columns of r, c), positive counter-clockwise on the map."""
+    return (r[:, j] - r[:, i]) * (c[:, m] - c[:, i]) - (c[:, j] - c[:, i]) * (r[:, m] - r[:, i])
+
+
+def _check_parents(h, upper, level, k):
+    if not (np.bincount(level.parent, minlength=upper.n_triangles) > 0).all():
+        raise InputError(f"level {k}: expected children for every triangle of level {k - 1} (parent_id)")
+    t = upper.triangles[level.parent].astype(np.int64)
+    pr, pc = h.point_row[t].astype(np.float64), h.point_col[t].astype(np.float64)
+    v = level.triangles.astype(np.int64)
+    cr, cc = h.point_row[v].mean(axis=1), h.point_col[v].mean(axis=1)
+    for e in range(3):
+        # The centroid's distance beyond the edge's line, in posts (a child bends a post at most).
+        dr, dc = pr[:, (e + 1) % 3] - pr[:, e], pc[:, (e + 1) % 3] - pc[:, e]
+        beyond = -(dr * (cc - pc[:, e]) - dc * (cr - pr[:, e])) / np.hypot(dr, dc)
+        if (beyond > 1.0).any():
+            bad = int(np.flatnonzero(beyond > 1.0)[0])
+            raise InputError(f"level {k}: expected each triangle within a post of its parent, got triangle "
+                             f"{bad + 1} of the level more than a post outside its parent_id's")
 
 
 def children_of(parent, n_parents):

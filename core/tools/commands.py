@@ -113,8 +113,16 @@ def _sample(args):
         xy = np.full((len(features), 2), np.nan)
         for i, feature in enumerate(features):
             geometry = feature.GetGeometryRef()
-            if geometry is not None and not geometry.IsEmpty():
-                xy[i] = geometry.GetX(), geometry.GetY()
+            if geometry is None or geometry.IsEmpty():
+                continue  # no position: it gets no height, as a point outside the TIN
+            if ogr.GT_Flatten(geometry.GetGeometryType()) != ogr.wkbPoint:
+                # A layer declared Point may hold other geometries (GeoPackage allows it with a warning);
+                # GetX() of one would be 0, or its first vertex: refused, not guessed.
+                raise InputError(f"{args.points}: feature {feature.GetFID()} is a "
+                                 f"{ogr.GeometryTypeToName(geometry.GetGeometryType())}, expected a point "
+                                 "(the layer is declared Point); make its features single points first "
+                                 "(ogr2ogr -explodecollections, or in QGIS Vector geometry > Multipart to singleparts)")
+            xy[i] = geometry.GetX(), geometry.GetY()
         x, y = _to_crs(xy[:, 0], xy[:, 1], crs_wkt, stored.crs_wkt, args.points)
         row, col = stored.to_grid(x, y)
         found = locate(stored.hierarchy, level, np.nan_to_num(row, nan=-1e9), np.nan_to_num(col, nan=-1e9))

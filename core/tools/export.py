@@ -56,12 +56,22 @@ def utm_zone(stored):
 
 def write_mesh(path, vertices, faces, fmt, name="aht level"):
     """Write the mesh to `path` in `fmt` (a key of FORMATS), atomically (in the run's private directory:
-    its part file is created there, never opened through anything already at its name)."""
+    its part file is created there, never opened through anything already at its name). `name` goes
+    into the file's header as header_text(name)."""
     if fmt not in FORMATS:
         raise InputError(f"format: expected one of {', '.join(FORMATS)}, got {fmt!r}")
     check_output_path(path, extensions=(FORMATS[fmt],))
     with written_atomically(path) as part:
-        {"2dm": _write_2dm, "obj": _write_obj, "ply": _write_ply}[fmt](part, vertices, faces, name)
+        {"2dm": _write_2dm, "obj": _write_obj, "ply": _write_ply}[fmt](part, vertices, faces, header_text(name))
+
+
+def header_text(name):
+    """`name` as printable ASCII, any other character as its escape (\\xf8 for ø, \\x0a for a newline,
+    \\u20ac for €): a PLY header is ASCII, and in every format a newline would end the header's line and
+    a quote the 2DM MESHNAME, making what follows a vertex or a face, or breaking the file."""
+    return "".join(c if " " <= c <= "~" and c not in '"\\' else
+                   f"\\x{ord(c):02x}" if ord(c) < 0x100 else c.encode("unicode_escape").decode("ascii")
+                   for c in name)
 
 
 def _lines(f, template, table):

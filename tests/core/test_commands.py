@@ -148,3 +148,31 @@ def test_bad_input_gets_one_line(stored, tmp_path, capsys, case, message):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message in err, err
     assert not (tmp_path / "out.gpkg").exists() and not list(tmp_path.glob(".*part*"))
+
+
+@pytest.mark.parametrize("odd, message", [
+    ("MULTIPOINT ((6.2 45.3))", "feature 2 is a Multi Point, expected a point (the layer is declared Point)"),
+    ("POLYGON ((6.2 45.3, 6.21 45.3, 6.21 45.31, 6.2 45.3))",
+     "feature 2 is a Polygon, expected a point (the layer is declared Point)"),
+])
+def test_sample_refuses_a_point_layer_holding_another_geometry(stored, tmp_path, capsys, odd, message):
+    """Issue 31: GeoPackage lets a layer declared Point hold a MULTIPOINT or a POLYGON row (GDAL warns);
+    GetX() of one gave 0 or its first vertex. Refused in one line, naming the feature."""
+    from osgeo import ogr, osr
+
+    _, s = stored("alps")
+    srs = osr.SpatialReference()
+    srs.ImportFromEPSG(4326)
+    path = tmp_path / "points.gpkg"
+    ds = ogr.GetDriverByName("GPKG").CreateDataSource(str(path))
+    layer = ds.CreateLayer("points", srs, ogr.wkbPoint)
+    for wkt in ("POINT (6.2 45.3)", odd):
+        feature = ogr.Feature(layer.GetLayerDefn())
+        feature.SetGeometry(ogr.CreateGeometryFromWkt(wkt))
+        layer.CreateFeature(feature)
+    ds = None
+    out = tmp_path / "out.gpkg"
+    assert cli.main(["sample", s.path, str(path), str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err and "ogr2ogr -explodecollections" in err, err
+    assert not out.exists()

@@ -98,3 +98,53 @@ def test_a_bad_format_or_extension_is_named(stored, tmp_path):
         write_mesh(tmp_path / "x.stl", vertices, faces, "stl")
     with pytest.raises(InputError, match=r"x.obj: expected a file name ending in .2dm"):
         write_mesh(tmp_path / "x.obj", vertices, faces, "2dm")
+
+
+def read_strictly(path, fmt):
+    """(header name, vertices, faces) of a mesh file that is every line what its format allows: 2DM and
+    OBJ ASCII lines of their cards, PLY an ASCII header whose counts are exactly the binary body's."""
+    data = path.read_bytes()
+    if fmt == "ply":
+        end = data.index(b"end_header\n") + len(b"end_header\n")
+        header = data[:end].decode("ascii").splitlines()
+        n_vertices, n_faces = int(header[3].split()[2]), int(header[7].split()[2])
+        assert header == ["ply", "format binary_little_endian 1.0", header[2], f"element vertex {n_vertices}",
+                          "property double x", "property double y", "property double z", f"element face {n_faces}",
+                          "property list uchar int vertex_indices", "end_header"], header
+        assert header[2].startswith("comment ") and len(data) == end + 24 * n_vertices + 13 * n_faces
+        vertices, faces = read_ply(path)
+        return header[2][len("comment "):], vertices, faces
+    lines = data.decode("ascii").split("\n")
+    assert lines[-1] == "" and all(" " <= c <= "~" for line in lines for c in line), "a character not ASCII"
+    lines = lines[:-1]
+    if fmt == "2dm":
+        assert lines[0] == "MESH2D" and lines[1].startswith('MESHNAME "') and lines[1].count('"') == 2, lines[:2]
+        cards = {"E3T": 6, "ND": 5}
+        assert all(len(line.split()) == cards.get(line.split()[0]) for line in lines[2:]), "a line of no card"
+        vertices, faces = read_2dm(path)
+        return lines[1][len('MESHNAME "'):-1], vertices, faces
+    assert lines[0].startswith("# ") and lines[1] == "o aht", lines[:2]
+    assert all(line.split()[0] in ("v", "f") and len(line.split()) == 4 for line in lines[2:]), "a line of no card"
+    vertices, faces = read_obj(path)
+    assert faces.min() >= 0 and faces.max() < len(vertices)
+    return lines[0][2:], vertices, faces
+
+
+@pytest.mark.parametrize("fmt", READERS)
+def test_a_hierarchy_named_in_any_characters_gives_a_valid_header(stored, tmp_path, fmt):
+    """Issue 31: høyde.gpkg made a UnicodeEncodeError, a newline in the name an OBJ with one vertex
+    more and every face off by one, a 2DM or PLY header broken. The name is written escaped."""
+    import shutil
+
+    from core import __main__ as cli
+
+    _, s = stored("helens")
+    named = tmp_path / 'høyde\nv 1 2 3\n"€.gpkg'
+    shutil.copyfile(s.path, named)
+    out = tmp_path / f"u.{fmt}"
+    assert cli.main(["export", str(named), str(out), "--level", "3"]) == 0
+    name, vertices, faces = read_strictly(out, fmt)
+    assert name == r"h\xf8yde\x0av 1 2 3\x0a\x22\u20ac.gpkg level 3"
+    lv = s.hierarchy.levels[2]
+    assert vertices.shape == (lv.n_points, 3) and (faces == lv.triangles).all()
+    assert (vertices[:, 2] == s.hierarchy.point_z[:lv.n_points]).all()

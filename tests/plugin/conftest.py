@@ -46,17 +46,22 @@ def qgis_process(profile):
 
 
 @pytest.fixture(scope="session")
-def run_algorithm(qgis_process):
-    """run_algorithm(**parameters) -> (CompletedProcess, parsed JSON or None)."""
-    def run(**parameters):
-        done = qgis_process("--json", "run", ALGORITHM, "--",
+def run(qgis_process):
+    """run(algorithm, **parameters) -> (CompletedProcess, parsed JSON or None) of aht:<algorithm>."""
+    def go(algorithm, **parameters):
+        done = qgis_process("--json", "run", f"aht:{algorithm}", "--",
                             *(f"{name}={value}" for name, value in parameters.items()))
         try:
-            answer = json.loads(done.stdout)
+            return done, json.loads(done.stdout)
         except json.JSONDecodeError:
-            answer = None
-        return done, answer
-    return run
+            return done, None
+    return go
+
+
+@pytest.fixture(scope="session")
+def run_algorithm(run):
+    """run_algorithm(**parameters) -> (CompletedProcess, parsed JSON or None) of aht:hierarchicaltin."""
+    return lambda **parameters: run(ALGORITHM.split(":", 1)[1], **parameters)
 
 
 @pytest.fixture(scope="session")

@@ -3,7 +3,6 @@
 suite runs them all), a tolerance field that is not there, a target CRS QGIS does not know, and
 point layers holding other geometries. Each is refused in one line with no traceback and no output;
 the one valid oddity is accepted and its mesh checked independently. Each call costs about 3 s."""
-import json
 
 import pytest
 from osgeo import ogr, osr
@@ -16,18 +15,6 @@ def original(tmp_path_factory):
     folder = tmp_path_factory.mktemp("hostile")
     path = hostile.build(folder)
     return path, hostile.sample_points(path, folder / "asked.gpkg")
-
-
-@pytest.fixture(scope="module")
-def run(qgis_process):
-    def go(algorithm, **parameters):
-        done = qgis_process("--json", "run", f"aht:{algorithm}", "--",
-                            *(f"{name}={value}" for name, value in parameters.items()))
-        try:
-            return done, json.loads(done.stdout)
-        except json.JSONDecodeError:
-            return done, None
-    return go
 
 
 def refused(done, message, folder):

@@ -41,19 +41,6 @@ def built(run_algorithm, srtm_crop, tmp_path_factory):
     return get
 
 
-@pytest.fixture(scope="session")
-def run(qgis_process):
-    """run(algorithm, **parameters) -> (CompletedProcess, parsed JSON or None)."""
-    def go(algorithm, **parameters):
-        done = qgis_process("--json", "run", f"aht:{algorithm}", "--",
-                            *(f"{name}={value}" for name, value in parameters.items()))
-        try:
-            return done, json.loads(done.stdout)
-        except json.JSONDecodeError:
-            return done, None
-    return go
-
-
 def write_layer(path, geometry_type, features, crs="EPSG:4326", properties=None):
     schema = {"geometry": geometry_type, "properties": properties or {"tol": "float"}}
     with fiona.open(path, "w", driver="GPKG", schema=schema, crs=crs) as sink:

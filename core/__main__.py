@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: GPL-2.0-or-later
 """Command line: python3 -m core DEM OUT.gpkg --tolerances 80,40,20,10
 
-and the uses of a hierarchy: python3 -m core extract | sample | export HIERARCHY ... (tools/commands.py)"""
+and the uses of a hierarchy: python3 -m core extract | sample | export | terrain HIERARCHY ... (tools/commands.py)"""
 import argparse
 import difflib
 import os

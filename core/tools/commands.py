@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-2.0-or-later
-"""The command line's uses of a hierarchy: python3 -m core extract | sample | export HIERARCHY ...
+"""The command line's uses of a hierarchy: python3 -m core extract | sample | export | terrain HIERARCHY ...
 
 Vector files are read and written with fiona (extract: any format it reads; GeoPackage out), the
 points of sample with GDAL's OGR (their geometries copied as they are, M values included, which
@@ -20,8 +20,9 @@ from ..geopackage import GEOMETRY_COLUMN
 from .locate import locate
 from ..safe_output import check_output_path, written_atomically
 from .stored import open_hierarchy
+from .terrain import DATUM_NOTE, write_terrain
 
-COMMANDS = ("extract", "sample", "export")
+COMMANDS = ("extract", "sample", "export", "terrain")
 
 
 def parser():
@@ -56,13 +57,21 @@ def parser():
     export.add_argument("--format", choices=tuple(FORMATS), help="default: from the output's extension")
     export.add_argument("--target-crs", help="reproject to this CRS (EPSG:32619, WKT...; 'utm': the UTM zone at "
                                              "the centre of a geographic hierarchy)")
+
+    terrain = sub.add_parser("terrain", help="Cesium terrain: a quantized-mesh-1.0 tile pyramid",
+                             description="Write z/x/y.terrain tiles (geographic TMS scheme, EPSG:4326) and "
+                                         "layer.json: each zoom the coarsest level within its geometric error, "
+                                         f"cut at the tiles' borders. Note: {DATUM_NOTE}.")
+    terrain.add_argument("hierarchy", help="the GeoPackage written by aht")
+    terrain.add_argument("outdir", help="the folder to write (new, or empty)")
+    terrain.add_argument("--workers", type=int, default=1, help="processes making tiles (0: one per core; default 1)")
     return top
 
 
 def run(argv):
     """Run a subcommand; returns the lines to print (InputError for bad input)."""
     args = parser().parse_args(argv)
-    return {"extract": _extract, "sample": _sample, "export": _export}[args.command](args)
+    return {"extract": _extract, "sample": _sample, "export": _export, "terrain": _terrain}[args.command](args)
 
 
 def _level(stored, level):
@@ -232,6 +241,21 @@ def _export(args):
     write_mesh(args.output, vertices, faces, fmt, name=f"{os.path.basename(args.hierarchy)} level {level}")
     return lines + [f"level {level}: {len(vertices)} vertices, {len(faces)} triangles"
                     + (f", in {target}" if target else ""), f"wrote {args.output}"]
+
+
+def _terrain(args):
+    import time
+
+    lines = []
+    start = time.perf_counter()
+    figures = write_terrain(args.hierarchy, args.outdir, workers=args.workers, log=lines.append)
+    seconds = time.perf_counter() - start
+    tiles = sum(figures["tiles"])
+    per_zoom = zip(figures["zooms"], figures["tiles"])
+    rate = f"{tiles / max(seconds, 1e-9):.1f} tiles/s, {args.workers} worker{'s' if args.workers != 1 else ''}"
+    return lines + [f"zoom {z} (level {k}): {n} tiles" for z, (k, n) in enumerate(per_zoom)] + [
+        f"{tiles} tiles, {figures['vertices']} vertices, {figures['triangles']} triangles in {seconds:.2f} s ({rate})",
+        f"wrote {args.outdir}"]
 
 
 def read_areas(path, field, crs_wkt):

@@ -22,7 +22,7 @@ ALLOWED = {
     "dem": RECORDS | {"engine"},
     "geopackage": RECORDS | {"dem", "safe_output", "parallel"},
     "tiling": RECORDS | {"engine", "dem"},
-    "tools": RECORDS | {"engine", "dem", "geopackage", "safe_output"},
+    "tools": RECORDS | {"engine", "dem", "geopackage", "safe_output", "parallel"},  # parallel: the terrain tiles
     "pipeline": RECORDS | {"engine", "dem", "geopackage", "parallel", "safe_output", "tiling"},
     "__main__": RECORDS | {"pipeline", "tools"},
     "__init__": RECORDS | {"engine", "dem", "geopackage", "pipeline", "safe_output"},

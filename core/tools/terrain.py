@@ -1,0 +1,567 @@
+# SPDX-License-Identifier: GPL-2.0-or-later
+"""A hierarchy as Cesium terrain: a quantized-mesh-1.0 tile pyramid (z/x/y.terrain and layer.json).
+
+The tiling is the geographic TMS scheme of the specification (EPSG:4326, two root tiles at zoom 0,
+y counted from the south). Each zoom takes the coarsest level whose error bound fits the geometric
+error a client gives that zoom (CesiumJS's TerrainProvider.getEstimatedLevelZeroGeometricErrorForAHeightmap
+for a 65-post heightmap and two root tiles, halved at every zoom; cesium-native's layer.json loader
+gives 8 times it, for its default screen-space error of 16 against CesiumJS's 2: the same pixels).
+Zooms coarser than every level take the coarsest; the pyramid ends at the first zoom of the finest.
+
+A level's triangles are cut at the tile's borders; the cut points lie on the triangle's plane, so the
+level's bound holds inside every tile. A point where a triangle edge crosses a border is computed from
+that edge and that border alone (the edge taken from its lower point index), so the two tiles beside
+a border hold the same points on it, and every vertex is numbered in order of first use (what the
+high-water-mark index code needs). Normals come from the whole level, not from the tile, so that
+they agree along the borders too. Heights stay in metres above the DEM's vertical datum: no geoid
+is applied. Each tile depends on nothing but the hierarchy, so tiles are made in any order, in any
+process, with the same bytes (gzip with no time stamp).
+"""
+import gzip
+import json
+import math
+import os
+import shutil
+import struct
+import tempfile
+
+import numpy as np
+
+from ..errors import Cancelled, InputError
+from ..parallel.pool import check_workers, run_tasks
+from .stored import open_hierarchy
+
+WGS84_A = 6378137.0
+WGS84_B = 6356752.314245179
+_E2 = 1.0 - (WGS84_B / WGS84_A) ** 2
+# CesiumJS: ellipsoid.maximumRadius * 2 pi * 0.25 / (65 * 2): a 65-post heightmap, two root tiles.
+LEVEL_ZERO_ERROR = WGS84_A * 2.0 * math.pi * 0.25 / (65 * 2)
+MAX_ZOOM = 24  # a tolerance of about 5 mm; finer is a typo
+QUANTUM = 32767  # u, v and height are quantised to 0 .. 32767
+BLOCK = 8  # tiles a side per task: a worker's unit of work
+FORMAT = "quantized-mesh-1.0"
+EXTENSIONS = ("octvertexnormals", "metadata")
+_OCT_NORMALS, _METADATA = 1, 4  # the extension ids of the specification
+DATUM_NOTE = ("heights are metres above the DEM's vertical datum (no geoid or ellipsoid correction); "
+              "Cesium reads them as heights above the WGS84 ellipsoid")
+
+
+def zoom_error(zoom):
+    """The geometric error (metres) a client gives a tile of `zoom`."""
+    return LEVEL_ZERO_ERROR / 2.0 ** zoom
+
+
+def level_bound(level):
+    """The error bound a level keeps: its tolerance, or its largest error when its cap stopped it first."""
+    return float(level.tolerance) if level.met else float(max(level.tolerance, level.error))
+
+
+def zoom_levels(bounds):
+    """[level (1-based) of zoom 0, of zoom 1, ...] for levels with these error bounds (coarsest
+    first): each zoom the coarsest level within its geometric error (the coarsest when none is), up
+    to the first zoom of the finest level."""
+    bounds = [float(b) for b in bounds]
+    if not bounds or any(not b > 0 or not math.isfinite(b) for b in bounds):
+        raise InputError(f"levels: expected positive error bounds, got {bounds}")
+    chosen = []
+    for zoom in range(MAX_ZOOM + 1):
+        fits = [k for k, b in enumerate(bounds, 1) if b <= zoom_error(zoom)]
+        chosen.append(fits[0] if fits else 1)
+        if fits and fits[0] == len(bounds):
+            return chosen
+    raise InputError(f"levels: expected a finest bound the zooms up to {MAX_ZOOM} reach "
+                     f"({zoom_error(MAX_ZOOM):.3g} m), got {bounds[-1]:g} m")
+
+
+def tile_rectangle(zoom, x, y):
+    """(west, south, east, north) in degrees; exact in binary floating point, so shared borders are equal."""
+    d = 180.0 / 2 ** zoom
+    return -180.0 + x * d, -90.0 + y * d, -180.0 + (x + 1) * d, -90.0 + (y + 1) * d
+
+
+# -- the hierarchy, ready for cutting (once per process) --------------------------------------
+
+class Prepared:
+    """The points in degrees and ECEF, and per level the triangles' boxes and area-weighted normals."""
+
+    def __init__(self, stored):
+        import pyproj
+
+        self.stored = stored
+        h = stored.hierarchy
+        if not stored.crs_wkt:
+            raise InputError("hierarchy: expected a CRS to place it on the globe, got none; "
+                             "rebuild it from a DEM with a CRS (gdal_translate -a_srs)")
+        source = pyproj.CRS.from_wkt(stored.crs_wkt)
+        x, y = np.asarray(stored.point_x, np.float64), np.asarray(stored.point_y, np.float64)
+        if source.equals(pyproj.CRS.from_epsg(4326), ignore_axis_order=True):
+            lon, lat = x.copy(), y.copy()
+        else:
+            lon, lat = pyproj.Transformer.from_crs(source, pyproj.CRS.from_epsg(4326), always_xy=True).transform(x, y)
+            lon, lat = np.asarray(lon, np.float64), np.asarray(lat, np.float64)
+        if not (np.isfinite(lon).all() and np.isfinite(lat).all()) or np.abs(lat).max() > 90 \
+                or np.abs(lon).max() > 180:
+            raise InputError("hierarchy: expected points that fall on the globe in EPSG:4326, got some outside "
+                             "it (the CRS's area of use?)")
+        self.lon, self.lat, self.z = lon, lat, np.asarray(h.point_z, np.float64)
+        self.ecef = ecef(lon, lat, self.z)
+        self.bounds = [level_bound(lv) for lv in h.levels]
+        self.levels = [_LevelGeometry(lv, self) for lv in h.levels]
+
+
+class _LevelGeometry:
+    def __init__(self, level, prepared):
+        t = level.triangles.astype(np.int64)
+        lon, lat = prepared.lon[t], prepared.lat[t]
+        # Counter-clockwise in degrees (east, north), whatever the source CRS's orientation.
+        flip = (lon[:, 1] - lon[:, 0]) * (lat[:, 2] - lat[:, 0]) - (lon[:, 2] - lon[:, 0]) * (lat[:, 1] - lat[:, 0]) < 0
+        t[flip] = t[flip][:, [0, 2, 1]]
+        self.triangles = t
+        self.neighbours = level.neighbours.astype(np.int64).copy()
+        # Swapping corners 1 and 2 turns edges (0-1, 1-2, 2-0) into (0-2, 2-1, 1-0).
+        self.neighbours[flip] = self.neighbours[flip][:, [2, 1, 0]]
+        self.lo_lon, self.hi_lon = lon.min(1), lon.max(1)
+        self.lo_lat, self.hi_lat = lat.min(1), lat.max(1)
+        p = prepared.ecef[t]
+        face = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])  # twice the area, outwards
+        self.face = face
+        vertex = np.zeros((len(prepared.z), 3))
+        for k in range(3):
+            np.add.at(vertex, t[:, k], face)
+        self.vertex_normal = vertex
+
+
+_prepared = {}  # path -> Prepared, in each process for the run's length
+
+
+def prepared(path):
+    if path not in _prepared:
+        _prepared.clear()
+        _prepared[path] = Prepared(open_hierarchy(path))
+    return _prepared[path]
+
+
+def ecef(lon, lat, height):
+    """Earth-centred, Earth-fixed coordinates (metres) of WGS84 longitudes, latitudes and heights."""
+    lon, lat = np.radians(lon), np.radians(lat)
+    n = WGS84_A / np.sqrt(1.0 - _E2 * np.sin(lat) ** 2)
+    return np.stack([(n + height) * np.cos(lat) * np.cos(lon), (n + height) * np.cos(lat) * np.sin(lon),
+                     (n * (1.0 - _E2) + height) * np.sin(lat)], axis=-1)
+
+
+# -- cutting a level at a tile's borders ------------------------------------------------------
+
+def _candidates(geometry, rect, among=None):
+    w, s, e, n = rect
+    ids = np.arange(len(geometry.triangles)) if among is None else among
+    keep = ((geometry.hi_lon[ids] >= w) & (geometry.lo_lon[ids] <= e)
+            & (geometry.hi_lat[ids] >= s) & (geometry.lo_lat[ids] <= n))
+    ids = ids[keep]
+    whole = ((geometry.lo_lon[ids] >= w) & (geometry.hi_lon[ids] <= e)
+             & (geometry.lo_lat[ids] >= s) & (geometry.hi_lat[ids] <= n))
+    return ids[whole], ids[~whole]
+
+
+def _cut(prepared, geometry, t, rect):
+    """The polygon (counter-clockwise list of (lon, lat, z, normal)) where triangle t meets the
+    rectangle, or None when they meet in no area."""
+    w, s, e, n = rect
+    ids = geometry.triangles[t]
+    lon, lat, z = prepared.lon[ids], prepared.lat[ids], prepared.z[ids]
+    points = {}
+
+    def add(x, y, height, normal):
+        points.setdefault((x, y), (height, normal))
+
+    for k in range(3):
+        if w <= lon[k] <= e and s <= lat[k] <= n:
+            add(float(lon[k]), float(lat[k]), float(z[k]), geometry.vertex_normal[ids[k]])
+    for axis, value, lo, hi in ((0, w, s, n), (0, e, s, n), (1, s, w, e), (1, n, w, e)):
+        chord = _chord(prepared, geometry, t, ids, axis, value)
+        if chord is None:
+            continue
+        (a, za, na), (b, zb, nb) = chord
+        if b < lo or a > hi:
+            continue
+        ends = []
+        for along, height, normal, clamp in ((a, za, na, lo if a < lo else None), (b, zb, nb, hi if b > hi else None)):
+            if clamp is not None:  # a corner of the tile inside the triangle: on its plane
+                along, height, normal = clamp, None, geometry.face[t]
+            ends.append((along, height, normal))
+        for along, height, normal in ends:
+            x, y = (value, along) if axis == 0 else (along, value)
+            if height is None:
+                height = _plane(lon, lat, z, x, y)
+            add(float(x), float(y), float(height), normal)
+    if len(points) < 3:
+        return None
+    xy = np.array(list(points.keys()))
+    centre = xy.mean(axis=0)
+    order = np.argsort(np.arctan2(xy[:, 1] - centre[1], xy[:, 0] - centre[0]), kind="stable")
+    xy = xy[order]
+    area = np.sum(xy[:, 0] * np.roll(xy[:, 1], -1) - np.roll(xy[:, 0], -1) * xy[:, 1])
+    if not area > 0:
+        return None
+    return [(x, y, *points[(x, y)]) for x, y in xy.tolist()]
+
+
+def _chord(prepared, geometry, t, ids, axis, value):
+    """Where the line lon = value (axis 0) or lat = value (axis 1) meets triangle t: its two ends as
+    (coordinate along the line, height, normal), lowest first; None when it misses. A crossing is
+    computed from its edge alone, the edge taken from its lower point index, so the triangles on
+    both sides of the edge, in the tiles on both sides of the line, find the same point."""
+    across = prepared.lon if axis == 0 else prepared.lat
+    along = prepared.lat if axis == 0 else prepared.lon
+    found = []
+    for k in range(3):
+        if across[ids[k]] == value:
+            found.append((float(along[ids[k]]), float(prepared.z[ids[k]]), geometry.vertex_normal[ids[k]]))
+    for k in range(3):
+        p, q = int(ids[k]), int(ids[(k + 1) % 3])
+        if p > q:
+            p, q = q, p
+        ap, aq = across[p], across[q]
+        if (ap - value) * (aq - value) < 0:
+            f = (value - ap) / (aq - ap)
+            other = int(geometry.neighbours[t, k])
+            # The edge's two triangles, added in the same order from either side: the same normal.
+            normal = geometry.face[min(t, other)] + geometry.face[max(t, other)] if other >= 0 else geometry.face[t]
+            found.append((float(along[p] + f * (along[q] - along[p])),
+                          float(prepared.z[p] + f * (prepared.z[q] - prepared.z[p])), normal))
+    if not found:
+        return None
+    found.sort(key=lambda item: item[0])
+    return found[0], found[-1]
+
+
+def _plane(lon, lat, z, x, y):
+    """The height at (x, y) on the plane through the triangle's three corners."""
+    d = (lon[1] - lon[0]) * (lat[2] - lat[0]) - (lon[2] - lon[0]) * (lat[1] - lat[0])
+    b1 = ((x - lon[0]) * (lat[2] - lat[0]) - (lon[2] - lon[0]) * (y - lat[0])) / d
+    b2 = ((lon[1] - lon[0]) * (y - lat[0]) - (x - lon[0]) * (lat[1] - lat[0])) / d
+    return z[0] + b1 * (z[1] - z[0]) + b2 * (z[2] - z[0])
+
+
+def tile_mesh(prep, level, rect, among=None):
+    """(lon, lat, z, normals, triangles) of the level's triangles cut to `rect`, vertices numbered in
+    order of first use; None when the level has no area in it."""
+    geometry = prep.levels[level - 1]
+    whole, crossing = _candidates(geometry, rect, among)
+    corners = []  # (lon, lat, z, normal) of each triangle's three corners, triangle after triangle
+    for t in whole.tolist():
+        for p in geometry.triangles[t].tolist():
+            corners.append((prep.lon[p], prep.lat[p], prep.z[p], geometry.vertex_normal[p]))
+    for t in crossing.tolist():
+        polygon = _cut(prep, geometry, t, rect)
+        if polygon is None:
+            continue
+        for i in range(1, len(polygon) - 1):
+            corners.extend((polygon[0], polygon[i], polygon[i + 1]))
+    if not corners:
+        return None
+    number, lon, lat, z, normals, triangles = {}, [], [], [], [], []
+    for x, y, height, normal in corners:
+        key = (float(x), float(y))
+        if key not in number:
+            number[key] = len(lon)
+            lon.append(key[0])
+            lat.append(key[1])
+            z.append(float(height))
+            normals.append(normal)
+        triangles.append(number[key])
+    return (np.array(lon), np.array(lat), np.array(z), np.array(normals, np.float64),
+            np.array(triangles, np.int64).reshape(-1, 3))
+
+
+def has_data(prep, level, rect, among=None):
+    """Whether tile_mesh(prep, level, rect) would give triangles (for the metadata of the parent)."""
+    geometry = prep.levels[level - 1]
+    whole, crossing = _candidates(geometry, rect, among)
+    return len(whole) > 0 or any(_cut(prep, geometry, t, rect) is not None for t in crossing.tolist())
+
+
+# -- encoding ---------------------------------------------------------------------------------
+
+def _float32_below(value):
+    f = np.float32(value)
+    return f if float(f) <= value else np.nextafter(f, np.float32(-np.inf))
+
+
+def _float32_above(value):
+    f = np.float32(value)
+    return f if float(f) >= value else np.nextafter(f, np.float32(np.inf))
+
+
+def _quantise(values, lo, hi, on_lo, on_hi):
+    """0 .. QUANTUM; only the values exactly on a border (on_lo, on_hi) get 0 and QUANTUM, so that
+    the edge lists (u = 0, ...) hold the border's vertices and no others."""
+    q = np.rint((values - lo) / (hi - lo) * QUANTUM).astype(np.int64)
+    q = np.clip(q, 1, QUANTUM - 1)
+    q[on_lo] = 0
+    q[on_hi] = QUANTUM
+    return q
+
+
+def _zigzag_delta(values):
+    d = np.diff(values, prepend=0).astype(np.int32)
+    return ((d << 1) ^ (d >> 31)).astype("<u2")
+
+
+def high_water_mark(indices):
+    """The specification's index code; the vertices must be numbered in order of first use."""
+    indices = np.asarray(indices, np.int64).ravel()
+    highest = np.concatenate([[0], np.maximum.accumulate(indices)[:-1] + 1])
+    if len(indices) and (indices > highest).any():
+        raise ValueError("high-water-mark: vertices not numbered in order of first use")
+    return highest - indices
+
+
+def oct_encode(normals):
+    """(n, 2) uint8 oct-encoded unit vectors (CesiumJS's AttributeCompression.octEncode)."""
+    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    n = np.divide(normals, length, out=np.zeros_like(normals), where=length > 0)
+    n = n / np.maximum(np.abs(n).sum(axis=1, keepdims=True), 1e-300)
+    x, y = n[:, 0].copy(), n[:, 1].copy()
+    below = n[:, 2] < 0
+    sx, sy = np.where(x >= 0, 1.0, -1.0), np.where(y >= 0, 1.0, -1.0)
+    x[below], y[below] = ((1.0 - np.abs(n[:, 1])) * sx)[below], ((1.0 - np.abs(n[:, 0])) * sy)[below]
+    return np.rint((np.clip(np.stack([x, y], 1), -1.0, 1.0) * 0.5 + 0.5) * 255).astype(np.uint8)
+
+
+def horizon_occlusion_point(points, direction):
+    """CesiumJS's EllipsoidalOccluder.computeHorizonCullingPoint, in the ellipsoid's scaled space;
+    None when the points allow none (they span too much of the globe)."""
+    radii = np.array([WGS84_A, WGS84_A, WGS84_B])
+    scaled_direction = direction / radii
+    scaled_direction = scaled_direction / np.linalg.norm(scaled_direction)
+    scaled = points / radii
+    magnitude_sq = np.sum(scaled * scaled, axis=1)
+    magnitude = np.sqrt(magnitude_sq)
+    unit = scaled / magnitude[:, None]
+    magnitude_sq, magnitude = np.maximum(magnitude_sq, 1.0), np.maximum(magnitude, 1.0)
+    cos_alpha = unit @ scaled_direction
+    sin_alpha = np.linalg.norm(np.cross(unit, scaled_direction), axis=1)
+    cos_beta = 1.0 / magnitude
+    sin_beta = np.sqrt(magnitude_sq - 1.0) * cos_beta
+    denominator = cos_alpha * cos_beta - sin_alpha * sin_beta
+    if (denominator <= 0).any():
+        return None
+    result = float(np.max(1.0 / denominator))
+    return scaled_direction * result
+
+
+def encode_tile(rect, lon, lat, z, normals, triangles, metadata):
+    """The quantized-mesh-1.0 bytes (not gzipped) of a mesh in degrees and metres, its vertices
+    numbered in order of first use; metadata: the JSON object of the metadata extension."""
+    w, s, e, n = rect
+    count = len(lon)
+    lo_h, hi_h = _float32_below(z.min()), _float32_above(z.max())
+    u = _quantise(lon, w, e, lon == w, lon == e)
+    v = _quantise(lat, s, n, lat == s, lat == n)
+    span = float(hi_h) - float(lo_h)
+    h = np.rint((z - float(lo_h)) / span * QUANTUM).astype(np.int64) if span > 0 else np.zeros(count, np.int64)
+    h = np.clip(h, 0, QUANTUM)
+    points = ecef(lon, lat, z)
+    box_lo, box_hi = points.min(axis=0), points.max(axis=0)
+    centre = (box_lo + box_hi) / 2
+    radius = float(np.sqrt(np.max(np.sum((points - centre) ** 2, axis=1))))
+    horizon = horizon_occlusion_point(points, centre)
+    if horizon is None:
+        # Points over more than a hemisphere (a continent-wide DEM at zoom 0-1) have no horizon point:
+        # one far out on the centre's ray, seen from wherever any of the tile can be, stands in.
+        horizon = centre / np.array([WGS84_A, WGS84_A, WGS84_B]) * 1e3
+    out = bytearray()
+    out += struct.pack("<3d2f4d3d", *centre, float(lo_h), float(hi_h), *centre, radius, *horizon)
+    out += struct.pack("<I", count)
+    for q in (u, v, h):
+        out += _zigzag_delta(q).tobytes()
+    wide = count > 65536  # the specification: 32-bit indices past 64 Ki vertices
+    index = "<u4" if wide else "<u2"
+    if wide and len(out) % 4:
+        out += b"\0" * (4 - len(out) % 4)
+    out += struct.pack("<I", len(triangles))
+    out += high_water_mark(triangles).astype(index).tobytes()
+    for on_edge, along in ((u == 0, v), (v == 0, u), (u == QUANTUM, v), (v == QUANTUM, u)):  # W, S, E, N
+        ids = np.flatnonzero(on_edge)
+        ids = ids[np.lexsort((lon[ids] if along is u else lat[ids], along[ids]))]
+        out += struct.pack("<I", len(ids)) + ids.astype(index).tobytes()
+    octs = oct_encode(normals)
+    out += struct.pack("<BI", _OCT_NORMALS, 2 * count) + octs.tobytes()
+    text = json.dumps(metadata, separators=(",", ":"), sort_keys=True).encode("utf-8")
+    out += struct.pack("<BII", _METADATA, 4 + len(text), len(text)) + text
+    return bytes(out)
+
+
+def ranges(tiles):
+    """[{startX, startY, endX, endY}] covering exactly the set of (x, y): runs of x in each row,
+    rows with the same runs one after another merged."""
+    rows = {}
+    for x, y in sorted(tiles, key=lambda t: (t[1], t[0])):
+        runs = rows.setdefault(y, [])
+        if runs and runs[-1][1] == x - 1:
+            runs[-1][1] = x
+        else:
+            runs.append([x, x])
+    out, open_ = [], {}
+    for y in sorted(rows):
+        current = {}
+        for x0, x1 in rows[y]:
+            box = open_.get((x0, x1))
+            if box is not None and box["endY"] == y - 1:
+                box["endY"] = y
+            else:
+                box = {"startX": x0, "startY": y, "endX": x1, "endY": y}
+                out.append(box)
+            current[(x0, x1)] = box
+        open_ = current
+    return sorted(out, key=lambda b: (b["startY"], b["startX"]))
+
+
+# -- the pyramid ------------------------------------------------------------------------------
+
+def _plan(prep, zooms):
+    """Tasks (zoom, x0, y0, x1, y1): blocks of at most BLOCK x BLOCK tiles of each zoom over the
+    levels' extent."""
+    tasks = []
+    for zoom, level in enumerate(zooms):
+        g = prep.levels[level - 1]
+        if not len(g.triangles):
+            continue
+        d = 180.0 / 2 ** zoom
+        x0, x1 = (int(np.clip(math.floor((v + 180.0) / d), 0, 2 ** (zoom + 1) - 1))
+                  for v in (g.lo_lon.min(), g.hi_lon.max()))
+        y0, y1 = (int(np.clip(math.floor((v + 90.0) / d), 0, 2 ** zoom - 1)) for v in (g.lo_lat.min(), g.hi_lat.max()))
+        for by in range(y0, y1 + 1, BLOCK):
+            for bx in range(x0, x1 + 1, BLOCK):
+                tasks.append((zoom, bx, by, min(bx + BLOCK - 1, x1), min(by + BLOCK - 1, y1)))
+    return tasks
+
+
+def make_block(task, is_cancelled=lambda: False):
+    """The gzipped tiles of one block: [(zoom, x, y, bytes, vertices, triangles)] (tiles with data only)."""
+    path, zooms, (zoom, x0, y0, x1, y1) = task
+    prep = prepared(path)
+    level = zooms[zoom]
+    geometry = prep.levels[level - 1]
+    block = tile_rectangle(zoom, x0, y0)[:2] + tile_rectangle(zoom, x1, y1)[2:]
+    # Sorted: a tile's triangles come in the level's order, whatever block it was made in.
+    among = np.sort(np.concatenate(_candidates(geometry, block)))
+    child_level = zooms[zoom + 1] if zoom + 1 < len(zooms) else None
+    if child_level is not None:
+        child_among = np.sort(np.concatenate(_candidates(prep.levels[child_level - 1], block)))
+    out = []
+    for y in range(y0, y1 + 1):
+        for x in range(x0, x1 + 1):
+            if is_cancelled():
+                raise Cancelled()
+            rect = tile_rectangle(zoom, x, y)
+            mesh = tile_mesh(prep, level, rect, among)
+            if mesh is None:
+                continue
+            children = []
+            if child_level is not None:
+                children = [(cx, cy) for cy in (2 * y, 2 * y + 1) for cx in (2 * x, 2 * x + 1)
+                            if has_data(prep, child_level, tile_rectangle(zoom + 1, cx, cy), child_among)]
+            metadata = {"available": [ranges(children)] if children else []}
+            data = encode_tile(rect, *mesh, metadata)
+            out.append((zoom, x, y, gzip.compress(data, compresslevel=6, mtime=0), len(mesh[0]), len(mesh[4])))
+    return out
+
+
+def layer_json(name, zooms, written, bounds):
+    available = [ranges([(x, y) for (z, x, y) in written if z == zoom]) for zoom in range(len(zooms))]
+    return {
+        "tilejson": "2.1.0",
+        "name": name,
+        "description": f"aht hierarchy {name}: {DATUM_NOTE}",
+        "version": "1.0.0",
+        "format": FORMAT,
+        "attribution": "",
+        "scheme": "tms",
+        "projection": "EPSG:4326",
+        "tiles": ["{z}/{x}/{y}.terrain?v={version}"],
+        "bounds": [float(b) for b in bounds],
+        "minzoom": 0,
+        "maxzoom": len(zooms) - 1,
+        "available": available,
+        "extensions": list(EXTENSIONS),
+        "metadataAvailability": 1,  # each tile's metadata extension says which of its children exist
+    }
+
+
+def write_terrain(hierarchy_path, outdir, workers=1, progress=None, is_cancelled=None, log=None):
+    """Write the pyramid of the hierarchy GeoPackage at `hierarchy_path` into the new (or empty)
+    folder `outdir`. Returns a dict of figures: zooms (level per zoom), tiles per zoom, vertices, triangles."""
+    log = log or (lambda message: None)
+    progress = progress or (lambda fraction: None)
+    workers = check_workers(workers)
+    hierarchy_path = os.path.abspath(os.fspath(hierarchy_path))
+    outdir = os.path.abspath(os.fspath(outdir))
+    _check_outdir(outdir)
+    _prepared.pop(hierarchy_path, None)
+    try:
+        prep = prepared(hierarchy_path)
+        zooms = zoom_levels(prep.bounds)
+        tasks = _plan(prep, zooms)
+        log(f"zooms 0-{len(zooms) - 1}: " + ", ".join(
+            f"{z}: level {k} ({prep.bounds[k - 1]:g} m <= {zoom_error(z):.4g} m)" if prep.bounds[k - 1] <= zoom_error(z)
+            else f"{z}: level {k}" for z, k in enumerate(zooms)))
+        log(DATUM_NOTE)
+        parent = os.path.dirname(outdir)
+        part = tempfile.mkdtemp(prefix=".aht-terrain-", dir=parent)
+        written, done = [], [0]
+        figures = {"zooms": zooms, "tiles": [0] * len(zooms), "vertices": 0, "triangles": 0}
+
+        def on_result(result):
+            for zoom, x, y, data, vertices, triangles in result:
+                folder = os.path.join(part, str(zoom), str(x))
+                os.makedirs(folder, exist_ok=True)
+                with open(os.path.join(folder, f"{y}.terrain"), "xb") as f:
+                    f.write(data)
+                written.append((zoom, x, y))
+                figures["tiles"][zoom] += 1
+                figures["vertices"] += vertices
+                figures["triangles"] += triangles
+            done[0] += 1
+            progress(done[0] / max(1, len(tasks)))
+
+        try:
+            run_tasks(make_block, [(hierarchy_path, zooms, task) for task in tasks], workers=workers,
+                      is_cancelled=is_cancelled, on_result=on_result)
+            g = prep.levels[-1]
+            bounds = (g.lo_lon.min(), g.lo_lat.min(), g.hi_lon.max(), g.hi_lat.max())
+            name = os.path.splitext(os.path.basename(hierarchy_path))[0]
+            with open(os.path.join(part, "layer.json"), "x", encoding="utf-8") as f:
+                json.dump(layer_json(name, zooms, written, bounds), f, indent=1, sort_keys=True)
+                f.write("\n")
+            _chmod_tree(part)
+            if os.path.isdir(outdir):
+                os.rmdir(outdir)  # empty: checked before the work
+            os.rename(part, outdir)
+        except BaseException:
+            shutil.rmtree(part, ignore_errors=True)
+            raise
+        return figures
+    finally:
+        _prepared.pop(hierarchy_path, None)
+
+
+def _check_outdir(outdir):
+    if os.path.exists(outdir) and not os.path.isdir(outdir):
+        raise InputError(f"{outdir}: expected a folder for the tiles, got a file")
+    if os.path.isdir(outdir) and os.listdir(outdir):
+        raise InputError(f"{outdir}: expected a new or empty folder (stale tiles would mix in), got one holding "
+                         f"{len(os.listdir(outdir))} entries")
+    parent = os.path.dirname(outdir)
+    if not os.path.isdir(parent):
+        raise InputError(f"the folder {parent} does not exist: create it or choose another")
+    if not os.access(parent, os.W_OK):
+        raise InputError(f"cannot write in the folder {parent}: choose another folder")
+
+
+def _chmod_tree(root):
+    """mkdtemp's folder is private (0700): the pyramid is served, so it gets a new folder's mode."""
+    umask = os.umask(0)
+    os.umask(umask)
+    for folder, _, _ in os.walk(root):
+        os.chmod(folder, 0o777 & ~umask)

@@ -4,6 +4,7 @@ from qgis.core import QgsProcessingProvider
 from qgis.PyQt.QtGui import QIcon
 
 from .exportmesh import ExportMesh
+from .exportterrain import ExportTerrain
 from .extracttin import ExtractTin
 from .hierarchicaltin import HierarchicalTin
 from .sampleheights import SampleHeights
@@ -28,5 +29,5 @@ class AhtProvider(QgsProcessingProvider):
 
     def loadAlgorithms(self):  # noqa: N802 - QGIS API
         # Fresh instances on every (re)load: QGIS owns them once added.
-        for algorithm in (HierarchicalTin(), ExtractTin(), SampleHeights(), ExportMesh()):
+        for algorithm in (HierarchicalTin(), ExtractTin(), SampleHeights(), ExportMesh(), ExportTerrain()):
             self.addAlgorithm(algorithm)

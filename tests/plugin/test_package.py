@@ -144,7 +144,7 @@ def text_of(page):
 
 def test_every_algorithm_has_a_help_source(algorithms):
     assert sorted(algorithms) == sorted(source.stem for source in HELP_SOURCES)
-    assert len(algorithms) == 4
+    assert len(algorithms) == 5
 
 
 @pytest.mark.parametrize("name", [source.stem for source in HELP_SOURCES])

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-2.0-or-later
-"""aht:extracttin, aht:sampleheights and aht:exportmesh through qgis_process (and the toolbox's way
+"""aht:extracttin, aht:sampleheights, aht:exportmesh and aht:exportterrain through qgis_process (and the toolbox's way
 for loading a mesh), on hierarchies the plugin built from real DEMs."""
 import json
 import subprocess
@@ -64,11 +64,12 @@ def read_tin(path):
             np.array([r[3] for r in rows]))
 
 
-def test_the_provider_lists_the_four_algorithms(qgis_process):
+def test_the_provider_lists_the_algorithms_that_use_a_hierarchy(qgis_process):
     done = qgis_process("list")
     assert done.returncode == 0, done.stderr
     for line in ("aht:extracttin\tExtract TIN from hierarchy", "aht:sampleheights\tHeights from hierarchy at points",
-                 "aht:exportmesh\tExport hierarchy level as mesh"):
+                 "aht:exportmesh\tExport hierarchy level as mesh",
+                 "aht:exportterrain\tExport hierarchy as Cesium terrain"):
         assert line in done.stdout
 
 
@@ -76,6 +77,7 @@ def test_the_provider_lists_the_four_algorithms(qgis_process):
     ("extracttin", ("HIERARCHY", "LEVEL", "AREAS", "TOLERANCE_FIELD", "OUTSIDE_TOLERANCE", "OUTPUT")),
     ("sampleheights", ("HIERARCHY", "INPUT", "LEVEL", "OUTPUT")),
     ("exportmesh", ("HIERARCHY", "LEVEL", "FORMAT", "TARGET_CRS", "LOAD_MESH", "OUTPUT")),
+    ("exportterrain", ("HIERARCHY", "WORKERS", "OUTPUT")),
 ])
 def test_help_names_every_parameter(qgis_process, algorithm, parameters):
     done = qgis_process("help", f"aht:{algorithm}")
@@ -252,6 +254,25 @@ def test_a_temporary_mesh_output_takes_the_format_extension(built, run):
     done, answer = run("exportmesh", HIERARCHY=gpkg, FORMAT=1, OUTPUT="TEMPORARY_OUTPUT")
     assert done.returncode == 0, done.stdout + done.stderr
     assert answer["results"]["OUTPUT"].endswith(".obj")
+
+
+def test_cesium_terrain_from_qgis_process_is_the_cores_byte_for_byte(built, run, tmp_path):
+    """Two workers in QGIS, one in the core alone: the same files (tests/core/test_terrain.py decodes them)."""
+    from core.tools.terrain import write_terrain
+
+    _, gpkg = built("washington")
+    output = tmp_path / "tiles"
+    done, answer = run("exportterrain", HIERARCHY=gpkg, WORKERS=2, OUTPUT=output)
+    assert done.returncode == 0, done.stdout + done.stderr
+    figures = write_terrain(gpkg, tmp_path / "core", workers=1)
+    files = sorted(p.relative_to(output) for p in output.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(tmp_path / "core") for p in (tmp_path / "core").rglob("*") if p.is_file())
+    assert all((output / f).read_bytes() == (tmp_path / "core" / f).read_bytes() for f in files)
+    assert answer["results"]["TILES"] == sum(figures["tiles"]) == len(files) - 1  # and layer.json
+    info = "\n".join(answer["log"]["info"]) if isinstance(answer["log"]["info"], list) else answer["log"]["info"]
+    assert "vertical datum" in info and "Zoom 12 (geometric error 18.82 m): level 4" in info
+    done, _ = run("exportterrain", HIERARCHY=gpkg, OUTPUT=output)
+    assert done.returncode != 0 and "expected a new or empty folder" in done.stdout + done.stderr
 
 
 def test_the_hierarchy_indexes_parent_id_on_every_level(built):

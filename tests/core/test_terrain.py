@@ -192,7 +192,9 @@ def test_every_tile_decodes_within_its_bounds_with_its_edge_lists_and_metadata(p
     assert total == 2 * 683 and flipped <= 0.01 * total
 
 
-def test_neighbouring_tiles_share_their_edge_vertices(decoded):
+def shared_edges(decoded):
+    """How many pairs of neighbouring tiles there are; each pair's common border holds the same vertices,
+    in the same order, at the same heights up to the coarser tile's height step."""
     pairs = 0
     for (z, x, y), (t, lon, lat, h, _) in decoded.items():
         step = (t.header["maximumHeight"] - t.header["minimumHeight"]) / terrain.QUANTUM
@@ -203,11 +205,15 @@ def test_neighbouring_tiles_share_their_edge_vertices(decoded):
             o, olon, olat, oh, _ = decoded[other]
             ostep = (o.header["maximumHeight"] - o.header["minimumHeight"]) / terrain.QUANTUM
             a, b = list(getattr(t, mine)), list(getattr(o, theirs))
-            assert len(a) == len(b) > 1
+            assert len(a) == len(b) > 1, (z, x, y, mine)
             assert [getattr(t, key)[i] for i in a] == [getattr(o, key)[i] for i in b]  # same places, same order
             assert np.abs(h[a] - oh[b]).max() <= max(step, ostep)
             pairs += 1
-    assert pairs >= 60
+    return pairs
+
+
+def test_neighbouring_tiles_share_their_edge_vertices(decoded):
+    assert shared_edges(decoded) >= 60
 
 
 def test_every_valid_post_is_within_its_levels_bound(pyramid, decoded, hierarchy):
@@ -321,3 +327,71 @@ def test_the_command_line(hierarchy, tmp_path):
     assert "vertical datum" in done.stdout and "zoom 12 (level 4): 25 tiles" in done.stdout
     assert "52 tiles" in done.stdout and f"wrote {out}" in done.stdout
     assert len(tiles_on_disk(out)) == 52
+
+
+def write_dem(path, z, geotransform, wkt, nodata=-32768):
+    ds = gdal.GetDriverByName("GTiff").Create(str(path), z.shape[1], z.shape[0], 1, gdal.GDT_Int16)
+    ds.SetGeoTransform(geotransform)
+    ds.SetProjection(wkt)
+    band = ds.GetRasterBand(1)
+    band.SetNoDataValue(nodata)
+    band.WriteArray(z)
+    ds = None
+    return path
+
+
+def build(dem, gpkg):
+    subprocess.run([sys.executable, "-m", "core", str(dem), str(gpkg), "--tolerances", "80,40,20,10", "--quiet"],
+                   check=True, cwd=ROOT, capture_output=True)
+    return gpkg
+
+
+def test_nodata_gets_no_triangles_and_tiles_without_any_are_not_written(qmt, pyramid, tmp_path):
+    """The DEM's east 90 columns made nodata: the hierarchy leaves out the triangles there (but for those
+    bridging to its filled corners), and zoom 12's column 2475, which had 5 tiles, has none and is not
+    available."""
+    full, _ = pyramid
+    src = gdal.Open(str(SAMPLE))
+    z = src.GetRasterBand(1).ReadAsArray().astype(np.int16)
+    z[:, 110:] = -32768
+    gpkg = build(write_dem(tmp_path / "east.tif", z, src.GetGeoTransform(), src.GetProjection()), tmp_path / "e.gpkg")
+    out = tmp_path / "tiles"
+    figures = terrain.write_terrain(gpkg, out, workers=1)
+    on_disk = tiles_on_disk(out)
+    assert {t for t in tiles_on_disk(full) if t[:2] == (12, 2475)} == {(12, 2475, y) for y in range(3053, 3058)}
+    assert not {t for t in on_disk if t[:2] == (12, 2475)} and figures["tiles"][12] == 20
+    layer = json.loads((out / "layer.json").read_text())
+    assert all(x < 2475 for x, _ in expand(layer["available"][12]))
+    for z_, ranges in enumerate(layer["available"]):
+        assert expand(ranges) == {(x, y) for (zz, x, y) in on_disk if zz == z_}
+    stored = open_hierarchy(gpkg)
+    decoded = {tile: decode(qmt, out, tile) for tile in sorted(on_disk)}
+    for (zoom, x, y), (t, lon, lat, h, _) in decoded.items():
+        level = stored.hierarchy.levels[figures["zooms"][zoom] - 1]
+        reach = stored.point_x[level.triangles].max()
+        q = 180.0 / 2 ** zoom / terrain.QUANTUM
+        assert lon.max() <= reach + q  # nothing east of the level's own triangles
+    assert shared_edges(decoded) >= 40
+
+
+def test_a_projected_hierarchy_is_transformed_to_degrees_with_seamless_tiles(qmt, tmp_path):
+    """The sample warped to UTM 19N (30 m posts): its points go to EPSG:4326 through pyproj."""
+    utm = tmp_path / "utm.tif"
+    gdal.Warp(str(utm), str(SAMPLE), dstSRS="EPSG:32619", xRes=90, yRes=90, resampleAlg="bilinear",
+              dstNodata=-32768, outputType=gdal.GDT_Int16)
+    gpkg = build(utm, tmp_path / "utm.gpkg")
+    out = tmp_path / "tiles"
+    figures = terrain.write_terrain(gpkg, out, workers=2)
+    on_disk = tiles_on_disk(out)
+    assert figures["zooms"] == [1] * 10 + [2, 3, 4] and len(on_disk) == sum(figures["tiles"]) > 40
+    decoded = {tile: decode(qmt, out, tile) for tile in sorted(on_disk)}
+    stored = open_hierarchy(gpkg)
+    import pyproj
+
+    lon, lat = pyproj.Transformer.from_crs("EPSG:32619", "EPSG:4326", always_xy=True).transform(
+        stored.point_x, stored.point_y)
+    for (zoom, x, y), (t, dlon, dlat, h, _) in decoded.items():
+        q = 180.0 / 2 ** zoom / terrain.QUANTUM
+        assert dlon.min() >= lon.min() - q and dlon.max() <= lon.max() + q
+        assert dlat.min() >= lat.min() - q and dlat.max() <= lat.max() + q
+    assert shared_edges(decoded) >= 40

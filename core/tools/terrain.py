@@ -104,6 +104,7 @@ class Prepared:
             raise InputError("hierarchy: expected points that fall on the globe in EPSG:4326, got some outside "
                              "it (the CRS's area of use?)")
         self.lon, self.lat, self.z = lon, lat, np.asarray(h.point_z, np.float64)
+        self.lonlatz = np.column_stack([lon, lat, self.z])
         self.ecef = ecef(lon, lat, self.z)
         self.bounds = [level_bound(lv) for lv in h.levels]
         self.levels = [_LevelGeometry(lv, self) for lv in h.levels]
@@ -122,13 +123,27 @@ class _LevelGeometry:
         self.neighbours[flip] = self.neighbours[flip][:, [2, 1, 0]]
         self.lo_lon, self.hi_lon = lon.min(1), lon.max(1)
         self.lo_lat, self.hi_lat = lat.min(1), lat.max(1)
-        p = prepared.ecef[t]
-        face = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])  # twice the area, outwards
-        self.face = face
-        vertex = np.zeros((len(prepared.z), 3))
-        for k in range(3):
-            np.add.at(vertex, t[:, k], face)
-        self.vertex_normal = vertex
+        self._ecef, self._points = prepared.ecef, len(prepared.z)
+        self._face = self._vertex_normal = None
+
+    # The normals are made on first use: a run's caller, which only plans the tiles, never needs them.
+    @property
+    def face(self):
+        """(n, 3) each triangle's normal, twice its area long (ECEF, outwards)."""
+        if self._face is None:
+            p = self._ecef[self.triangles]
+            self._face = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+        return self._face
+
+    @property
+    def vertex_normal(self):
+        """(m, 3) each point's normal: its triangles' normals added, so weighted by their areas."""
+        if self._vertex_normal is None:
+            vertex = np.zeros((self._points, 3))
+            for k in range(3):
+                np.add.at(vertex, self.triangles[:, k], self.face)
+            self._vertex_normal = vertex
+        return self._vertex_normal
 
 
 _prepared = {}  # path -> Prepared, in each process for the run's length
@@ -162,84 +177,86 @@ def _candidates(geometry, rect, among=None):
     return ids[whole], ids[~whole]
 
 
-def _cut(prepared, geometry, t, rect):
+def _cut(prep, geometry, t, rect):
     """The polygon (counter-clockwise list of (lon, lat, z, normal)) where triangle t meets the
-    rectangle, or None when they meet in no area."""
+    rectangle, or None when they meet in no area. Plain Python floats: a tile cuts hundreds of
+    triangles, and numpy's per-call cost on three points would dominate."""
     w, s, e, n = rect
-    ids = geometry.triangles[t]
-    lon, lat, z = prepared.lon[ids], prepared.lat[ids], prepared.z[ids]
+    ids = geometry.triangles[t].tolist()
+    pts = prep.lonlatz[ids].tolist()
     points = {}
 
-    def add(x, y, height, normal):
-        points.setdefault((x, y), (height, normal))
+    def add(x, y, height, source):
+        key = (x + 0.0, y + 0.0)  # -0.0 and 0.0 are one place
+        if key not in points:
+            points[key] = (height, _normal(geometry, t, ids, source))
 
     for k in range(3):
-        if w <= lon[k] <= e and s <= lat[k] <= n:
-            add(float(lon[k]), float(lat[k]), float(z[k]), geometry.vertex_normal[ids[k]])
+        x, y, height = pts[k]
+        if w <= x <= e and s <= y <= n:
+            add(x, y, height, ("vertex", k))
     for axis, value, lo, hi in ((0, w, s, n), (0, e, s, n), (1, s, w, e), (1, n, w, e)):
-        chord = _chord(prepared, geometry, t, ids, axis, value)
+        chord = _chord(pts, ids, axis, value)
         if chord is None:
             continue
-        (a, za, na), (b, zb, nb) = chord
+        (a, za, sa), (b, zb, sb) = chord
         if b < lo or a > hi:
             continue
-        ends = []
-        for along, height, normal, clamp in ((a, za, na, lo if a < lo else None), (b, zb, nb, hi if b > hi else None)):
-            if clamp is not None:  # a corner of the tile inside the triangle: on its plane
-                along, height, normal = clamp, None, geometry.face[t]
-            ends.append((along, height, normal))
-        for along, height, normal in ends:
+        for along, height, source in ((a, za, sa) if a >= lo else (lo, None, ("face",)),
+                                      (b, zb, sb) if b <= hi else (hi, None, ("face",))):
             x, y = (value, along) if axis == 0 else (along, value)
-            if height is None:
-                height = _plane(lon, lat, z, x, y)
-            add(float(x), float(y), float(height), normal)
+            if height is None:  # a corner of the tile inside the triangle: on its plane
+                height = _plane(pts, x, y)
+            add(x, y, height, source)
     if len(points) < 3:
         return None
-    xy = np.array(list(points.keys()))
-    centre = xy.mean(axis=0)
-    order = np.argsort(np.arctan2(xy[:, 1] - centre[1], xy[:, 0] - centre[0]), kind="stable")
-    xy = xy[order]
-    area = np.sum(xy[:, 0] * np.roll(xy[:, 1], -1) - np.roll(xy[:, 0], -1) * xy[:, 1])
+    keys = list(points)
+    cx, cy = sum(k[0] for k in keys) / len(keys), sum(k[1] for k in keys) / len(keys)
+    keys.sort(key=lambda k: math.atan2(k[1] - cy, k[0] - cx))
+    area = sum(keys[i - 1][0] * keys[i][1] - keys[i][0] * keys[i - 1][1] for i in range(len(keys)))
     if not area > 0:
         return None
-    return [(x, y, *points[(x, y)]) for x, y in xy.tolist()]
+    return [(x, y, *points[(x, y)]) for x, y in keys]
 
 
-def _chord(prepared, geometry, t, ids, axis, value):
-    """Where the line lon = value (axis 0) or lat = value (axis 1) meets triangle t: its two ends as
-    (coordinate along the line, height, normal), lowest first; None when it misses. A crossing is
-    computed from its edge alone, the edge taken from its lower point index, so the triangles on
-    both sides of the edge, in the tiles on both sides of the line, find the same point."""
-    across = prepared.lon if axis == 0 else prepared.lat
-    along = prepared.lat if axis == 0 else prepared.lon
-    found = []
+def _chord(pts, ids, axis, value):
+    """Where the line lon = value (axis 0) or lat = value (axis 1) meets the triangle of corners
+    `pts` (point indices `ids`): its two ends as (coordinate along the line, height, normal source),
+    lowest first; None when it misses. A crossing is computed from its edge alone, the edge taken
+    from its lower point index, so the triangles on both sides of the edge, in the tiles on both
+    sides of the line, find the same point."""
+    other = 1 - axis
+    found = [(p[other], p[2], ("vertex", k)) for k, p in enumerate(pts) if p[axis] == value]
     for k in range(3):
-        if across[ids[k]] == value:
-            found.append((float(along[ids[k]]), float(prepared.z[ids[k]]), geometry.vertex_normal[ids[k]]))
-    for k in range(3):
-        p, q = int(ids[k]), int(ids[(k + 1) % 3])
-        if p > q:
-            p, q = q, p
-        ap, aq = across[p], across[q]
-        if (ap - value) * (aq - value) < 0:
-            f = (value - ap) / (aq - ap)
-            other = int(geometry.neighbours[t, k])
-            # The edge's two triangles, added in the same order from either side: the same normal.
-            normal = geometry.face[min(t, other)] + geometry.face[max(t, other)] if other >= 0 else geometry.face[t]
-            found.append((float(along[p] + f * (along[q] - along[p])),
-                          float(prepared.z[p] + f * (prepared.z[q] - prepared.z[p])), normal))
+        a, b = (k, (k + 1) % 3) if ids[k] < ids[(k + 1) % 3] else ((k + 1) % 3, k)
+        pa, pb = pts[a], pts[b]
+        if (pa[axis] - value) * (pb[axis] - value) < 0:
+            f = (value - pa[axis]) / (pb[axis] - pa[axis])
+            found.append((pa[other] + f * (pb[other] - pa[other]), pa[2] + f * (pb[2] - pa[2]), ("edge", k)))
     if not found:
         return None
-    found.sort(key=lambda item: item[0])
-    return found[0], found[-1]
+    return min(found, key=lambda item: item[0]), max(found, key=lambda item: item[0])
 
 
-def _plane(lon, lat, z, x, y):
+def _normal(geometry, t, ids, source):
+    """A cut point's normal: its vertex's (a corner of the triangle), its edge's two triangles' (added
+    in the same order from either side), or the triangle's own (inside it)."""
+    if source[0] == "vertex":
+        return geometry.vertex_normal[ids[source[1]]]
+    if source[0] == "edge":
+        other = int(geometry.neighbours[t, source[1]])
+        if other >= 0:
+            return geometry.face[min(t, other)] + geometry.face[max(t, other)]
+    return geometry.face[t]
+
+
+def _plane(pts, x, y):
     """The height at (x, y) on the plane through the triangle's three corners."""
-    d = (lon[1] - lon[0]) * (lat[2] - lat[0]) - (lon[2] - lon[0]) * (lat[1] - lat[0])
-    b1 = ((x - lon[0]) * (lat[2] - lat[0]) - (lon[2] - lon[0]) * (y - lat[0])) / d
-    b2 = ((lon[1] - lon[0]) * (y - lat[0]) - (x - lon[0]) * (lat[1] - lat[0])) / d
-    return z[0] + b1 * (z[1] - z[0]) + b2 * (z[2] - z[0])
+    (x0, y0, z0), (x1, y1, z1), (x2, y2, z2) = pts
+    d = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
+    b1 = ((x - x0) * (y2 - y0) - (x2 - x0) * (y - y0)) / d
+    b2 = ((x1 - x0) * (y - y0) - (x - x0) * (y1 - y0)) / d
+    return z0 + b1 * (z1 - z0) + b2 * (z2 - z0)
 
 
 def tile_mesh(prep, level, rect, among=None):
@@ -247,30 +264,30 @@ def tile_mesh(prep, level, rect, among=None):
     order of first use; None when the level has no area in it."""
     geometry = prep.levels[level - 1]
     whole, crossing = _candidates(geometry, rect, among)
-    corners = []  # (lon, lat, z, normal) of each triangle's three corners, triangle after triangle
-    for t in whole.tolist():
-        for p in geometry.triangles[t].tolist():
-            corners.append((prep.lon[p], prep.lat[p], prep.z[p], geometry.vertex_normal[p]))
+    corners = geometry.triangles[whole].ravel()  # the whole triangles' corners, then the cut ones'
+    lon, lat, z = prep.lon[corners], prep.lat[corners], prep.z[corners]
+    normals = geometry.vertex_normal[corners]
+    cut = []
     for t in crossing.tolist():
         polygon = _cut(prep, geometry, t, rect)
-        if polygon is None:
-            continue
-        for i in range(1, len(polygon) - 1):
-            corners.extend((polygon[0], polygon[i], polygon[i + 1]))
-    if not corners:
+        if polygon is not None:
+            for i in range(1, len(polygon) - 1):
+                cut.extend((polygon[0], polygon[i], polygon[i + 1]))
+    if not len(corners) and not cut:
         return None
-    number, lon, lat, z, normals, triangles = {}, [], [], [], [], []
-    for x, y, height, normal in corners:
-        key = (float(x), float(y))
-        if key not in number:
-            number[key] = len(lon)
-            lon.append(key[0])
-            lat.append(key[1])
-            z.append(float(height))
-            normals.append(normal)
-        triangles.append(number[key])
-    return (np.array(lon), np.array(lat), np.array(z), np.array(normals, np.float64),
-            np.array(triangles, np.int64).reshape(-1, 3))
+    if cut:
+        lon = np.concatenate([lon, [c[0] for c in cut]])
+        lat = np.concatenate([lat, [c[1] for c in cut]])
+        z = np.concatenate([z, [c[2] for c in cut]])
+        normals = np.concatenate([normals, np.array([c[3] for c in cut], np.float64).reshape(-1, 3)])
+    # One vertex per place (a stable sort: `first` is each place's first corner), numbered in order of first use.
+    _, first, inverse = np.unique(np.stack([lon + 0.0, lat + 0.0], axis=1), axis=0, return_index=True,
+                                  return_inverse=True)
+    order = np.argsort(first, kind="stable")
+    rank = np.empty(len(order), np.int64)
+    rank[order] = np.arange(len(order))
+    keep = first[order]
+    return lon[keep], lat[keep], z[keep], normals[keep], rank[inverse.ravel()].reshape(-1, 3)
 
 
 def has_data(prep, level, rect, among=None):
@@ -434,7 +451,9 @@ def _plan(prep, zooms):
         for by in range(y0, y1 + 1, BLOCK):
             for bx in range(x0, x1 + 1, BLOCK):
                 tasks.append((zoom, bx, by, min(bx + BLOCK - 1, x1), min(by + BLOCK - 1, y1)))
-    return tasks
+    # The finest zooms' blocks (the longest) first, so that the workers end together; the files do not
+    # depend on the order.
+    return sorted(tasks, key=lambda task: -task[0])
 
 
 def make_block(task, is_cancelled=lambda: False):

@@ -2,7 +2,8 @@
 """The Cesium terrain pyramid, decoded by software no one here wrote: PyPI's quantized-mesh-tile.
 
 It is pure Python and pins nothing (numpy, shapely and future, which Debian has), so it is installed
-with pip into pytest's cache (--target, no dependencies), not into a virtual environment. It knows
+with pip (--target, no dependencies) into the user's cache, ~/.cache/aht (outside the repository,
+where `make lint` would read it), not into a virtual environment. It knows
 the normals extension but not the metadata one, and wants the file to end after the extensions it
 knows: the metadata extension is cut off by this file's own reading of the layout first, and checked
 here. Its 32-bit branch is broken (it switches at 65,636 vertices, not 65,536, and reads the edge lists
@@ -34,9 +35,10 @@ QMT = "quantized-mesh-tile==0.6.1"
 
 
 @pytest.fixture(scope="module")
-def qmt(request):
-    """quantized_mesh_tile.terrain, installed from PyPI into pytest's cache the first time."""
-    target = str(request.config.cache.mkdir("quantized-mesh-tile-0.6.1"))
+def qmt():
+    """quantized_mesh_tile.terrain, installed from PyPI into the user's cache the first time."""
+    cache = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    target = os.path.join(cache, "aht", "quantized-mesh-tile-0.6.1")
     if not os.path.isdir(os.path.join(target, "quantized_mesh_tile")):
         done = subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--target", target,
                                "--disable-pip-version-check", QMT], capture_output=True, text=True, timeout=300)

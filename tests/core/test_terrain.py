@@ -316,6 +316,27 @@ def test_32_bit_indices_past_64_ki_vertices():
     assert json.loads(extensions[4][4:]) == {"available": []} and len(extensions[1]) == 2 * n
 
 
+def test_the_horizon_occlusion_point_is_quantized_mesh_tiles_own(qmt, decoded):
+    """Its horizon_occlusion_point.fromPoints, on the decoded vertices and our sphere's centre (it
+    leaves the centre's direction unnormalised, CesiumJS normalises it: they differ by about 1e-6)."""
+    hop = importlib.import_module("quantized_mesh_tile.horizon_occlusion_point")
+    for (z, x, y), (t, lon, lat, h, _) in decoded.items():
+        centre = [t.header[f"boundingSphereCenter{c}"] for c in "XYZ"]
+        ours = np.array([t.header[f"horizonOcclusionPoint{c}"] for c in "XYZ"])
+        theirs = np.array(hop.fromPoints(terrain.ecef(lon, lat, h).tolist(), type("S", (), {"center": centre})))
+        assert np.linalg.norm(ours - theirs) <= 1e-5 * np.linalg.norm(theirs), (z, x, y)
+
+
+def test_a_cancel_writes_nothing(hierarchy, tmp_path):
+    from core.errors import Cancelled
+
+    asked = []
+    with pytest.raises(Cancelled):
+        terrain.write_terrain(hierarchy, tmp_path / "tiles", workers=1, is_cancelled=lambda: asked.append(1) or
+                              len(asked) > 30)
+    assert len(asked) > 30 and os.listdir(tmp_path) == []
+
+
 def test_a_folder_with_files_in_it_is_refused(hierarchy, tmp_path):
     (tmp_path / "old.terrain").write_bytes(b"")
     with pytest.raises(InputError, match="expected a new or empty folder"):

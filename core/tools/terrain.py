@@ -15,7 +15,8 @@ a border hold the same points on it, and every vertex is numbered in order of fi
 high-water-mark index code needs). Normals come from the whole level, not from the tile, so that
 they agree along the borders too. Heights stay in metres above the DEM's vertical datum: no geoid
 is applied. Each tile depends on nothing but the hierarchy, so tiles are made in any order, in any
-process, with the same bytes (gzip with no time stamp).
+process, with the same bytes (gzip with no time stamp). The caller reads the GeoPackage once and gives
+each block of tiles its piece of the level (Piece): the workers read no file.
 """
 import gzip
 import json
@@ -124,7 +125,7 @@ class _LevelGeometry:
         self.lo_lon, self.hi_lon = lon.min(1), lon.max(1)
         self.lo_lat, self.hi_lat = lat.min(1), lat.max(1)
         self._ecef, self._points = prepared.ecef, len(prepared.z)
-        self._face = self._vertex_normal = None
+        self._face = self._vertex_normal = self._edge_normal = None
 
     # The normals are made on first use: a run's caller, which only plans the tiles, never needs them.
     @property
@@ -145,15 +146,47 @@ class _LevelGeometry:
             self._vertex_normal = vertex
         return self._vertex_normal
 
+    @property
+    def edge_normal(self):
+        """(n, 3, 3) the normal of a cut point on each triangle's edge k: the edge's two triangles' normals
+        added, the lower index first (so the same from either side), or the triangle's own on the border."""
+        if self._edge_normal is None:
+            t = np.arange(len(self.triangles))[:, None]
+            o = self.neighbours
+            inner = o >= 0
+            a, b = np.where(inner, np.minimum(t, o), t), np.where(inner, np.maximum(t, o), t)
+            face = self.face
+            self._edge_normal = np.where(inner[..., None], face[a] + face[b], face[t])
+        return self._edge_normal
 
-_prepared = {}  # path -> Prepared, in each process for the run's length
 
+class Piece:
+    """A level's triangles whose boxes meet a rectangle, with what cutting them needs: what a task
+    carries to its worker, so that a worker reads no file. The points are renumbered in their order,
+    so that an edge's lower point is the same here as in the whole level."""
 
-def prepared(path):
-    if path not in _prepared:
-        _prepared.clear()
-        _prepared[path] = Prepared(open_hierarchy(path))
-    return _prepared[path]
+    def __init__(self, prep, level, rect):
+        geometry = prep.levels[level - 1]
+        ids = np.sort(np.concatenate(_candidates(geometry, rect)))  # the level's order
+        points, local = np.unique(geometry.triangles[ids], return_inverse=True)
+        self.triangles = local.reshape(-1, 3).astype(np.int32)
+        self.lo_lon, self.hi_lon = geometry.lo_lon[ids], geometry.hi_lon[ids]
+        self.lo_lat, self.hi_lat = geometry.lo_lat[ids], geometry.hi_lat[ids]
+        self.face, self.edge_normal = geometry.face[ids], geometry.edge_normal[ids]
+        self.lonlatz = prep.lonlatz[points]
+        self.vertex_normal = geometry.vertex_normal[points]
+
+    @property
+    def lon(self):
+        return self.lonlatz[:, 0]
+
+    @property
+    def lat(self):
+        return self.lonlatz[:, 1]
+
+    @property
+    def z(self):
+        return self.lonlatz[:, 2]
 
 
 def ecef(lon, lat, height):
@@ -166,9 +199,10 @@ def ecef(lon, lat, height):
 
 # -- cutting a level at a tile's borders ------------------------------------------------------
 
-def _candidates(geometry, rect, among=None):
+def _candidates(geometry, rect):
+    """(triangles inside the rectangle, triangles whose boxes cross its border) of a level or a piece."""
     w, s, e, n = rect
-    ids = np.arange(len(geometry.triangles)) if among is None else among
+    ids = np.arange(len(geometry.triangles))
     keep = ((geometry.hi_lon[ids] >= w) & (geometry.lo_lon[ids] <= e)
             & (geometry.hi_lat[ids] >= s) & (geometry.lo_lat[ids] <= n))
     ids = ids[keep]
@@ -177,19 +211,19 @@ def _candidates(geometry, rect, among=None):
     return ids[whole], ids[~whole]
 
 
-def _cut(prep, geometry, t, rect):
+def _cut(piece, t, rect):
     """The polygon (counter-clockwise list of (lon, lat, z, normal)) where triangle t meets the
     rectangle, or None when they meet in no area. Plain Python floats: a tile cuts hundreds of
     triangles, and numpy's per-call cost on three points would dominate."""
     w, s, e, n = rect
-    ids = geometry.triangles[t].tolist()
-    pts = prep.lonlatz[ids].tolist()
+    ids = piece.triangles[t].tolist()
+    pts = piece.lonlatz[ids].tolist()
     points = {}
 
     def add(x, y, height, source):
         key = (x + 0.0, y + 0.0)  # -0.0 and 0.0 are one place
         if key not in points:
-            points[key] = (height, _normal(geometry, t, ids, source))
+            points[key] = (height, _normal(piece, t, ids, source))
 
     for k in range(3):
         x, y, height = pts[k]
@@ -238,16 +272,14 @@ def _chord(pts, ids, axis, value):
     return min(found, key=lambda item: item[0]), max(found, key=lambda item: item[0])
 
 
-def _normal(geometry, t, ids, source):
-    """A cut point's normal: its vertex's (a corner of the triangle), its edge's two triangles' (added
-    in the same order from either side), or the triangle's own (inside it)."""
+def _normal(piece, t, ids, source):
+    """A cut point's normal: its vertex's (a corner of the triangle), its edge's, or the triangle's own
+    (inside it)."""
     if source[0] == "vertex":
-        return geometry.vertex_normal[ids[source[1]]]
+        return piece.vertex_normal[ids[source[1]]]
     if source[0] == "edge":
-        other = int(geometry.neighbours[t, source[1]])
-        if other >= 0:
-            return geometry.face[min(t, other)] + geometry.face[max(t, other)]
-    return geometry.face[t]
+        return piece.edge_normal[t, source[1]]
+    return piece.face[t]
 
 
 def _plane(pts, x, y):
@@ -259,17 +291,16 @@ def _plane(pts, x, y):
     return z0 + b1 * (z1 - z0) + b2 * (z2 - z0)
 
 
-def tile_mesh(prep, level, rect, among=None):
-    """(lon, lat, z, normals, triangles) of the level's triangles cut to `rect`, vertices numbered in
-    order of first use; None when the level has no area in it."""
-    geometry = prep.levels[level - 1]
-    whole, crossing = _candidates(geometry, rect, among)
-    corners = geometry.triangles[whole].ravel()  # the whole triangles' corners, then the cut ones'
-    lon, lat, z = prep.lon[corners], prep.lat[corners], prep.z[corners]
-    normals = geometry.vertex_normal[corners]
+def tile_mesh(piece, rect):
+    """(lon, lat, z, normals, triangles) of the piece's triangles cut to `rect` (inside the piece's),
+    vertices numbered in order of first use; None when the level has no area in it."""
+    whole, crossing = _candidates(piece, rect)
+    corners = piece.triangles[whole].ravel()  # the whole triangles' corners, then the cut ones'
+    lon, lat, z = piece.lon[corners], piece.lat[corners], piece.z[corners]
+    normals = piece.vertex_normal[corners]
     cut = []
     for t in crossing.tolist():
-        polygon = _cut(prep, geometry, t, rect)
+        polygon = _cut(piece, t, rect)
         if polygon is not None:
             for i in range(1, len(polygon) - 1):
                 cut.extend((polygon[0], polygon[i], polygon[i + 1]))
@@ -290,11 +321,10 @@ def tile_mesh(prep, level, rect, among=None):
     return lon[keep], lat[keep], z[keep], normals[keep], rank[inverse.ravel()].reshape(-1, 3)
 
 
-def has_data(prep, level, rect, among=None):
-    """Whether tile_mesh(prep, level, rect) would give triangles (for the metadata of the parent)."""
-    geometry = prep.levels[level - 1]
-    whole, crossing = _candidates(geometry, rect, among)
-    return len(whole) > 0 or any(_cut(prep, geometry, t, rect) is not None for t in crossing.tolist())
+def has_data(piece, rect):
+    """Whether tile_mesh(piece, rect) would give triangles (for the metadata of the parent)."""
+    whole, crossing = _candidates(piece, rect)
+    return len(whole) > 0 or any(_cut(piece, t, rect) is not None for t in crossing.tolist())
 
 
 # -- encoding ---------------------------------------------------------------------------------
@@ -437,8 +467,7 @@ def ranges(tiles):
 # -- the pyramid ------------------------------------------------------------------------------
 
 def _plan(prep, zooms):
-    """Tasks (zoom, x0, y0, x1, y1): blocks of at most BLOCK x BLOCK tiles of each zoom over the
-    levels' extent."""
+    """Blocks (zoom, x0, y0, x1, y1) of at most BLOCK x BLOCK tiles of each zoom over the levels' extent."""
     tasks = []
     for zoom, level in enumerate(zooms):
         g = prep.levels[level - 1]
@@ -456,31 +485,30 @@ def _plan(prep, zooms):
     return sorted(tasks, key=lambda task: -task[0])
 
 
+def _tasks(prep, zooms, blocks):
+    """Each block with its pieces (its zoom's level, and the next zoom's for the children's metadata)."""
+    for zoom, x0, y0, x1, y1 in blocks:
+        rect = tile_rectangle(zoom, x0, y0)[:2] + tile_rectangle(zoom, x1, y1)[2:]
+        child = Piece(prep, zooms[zoom + 1], rect) if zoom + 1 < len(zooms) else None
+        yield zoom, x0, y0, x1, y1, Piece(prep, zooms[zoom], rect), child
+
+
 def make_block(task, is_cancelled=lambda: False):
     """The gzipped tiles of one block: [(zoom, x, y, bytes, vertices, triangles)] (tiles with data only)."""
-    path, zooms, (zoom, x0, y0, x1, y1) = task
-    prep = prepared(path)
-    level = zooms[zoom]
-    geometry = prep.levels[level - 1]
-    block = tile_rectangle(zoom, x0, y0)[:2] + tile_rectangle(zoom, x1, y1)[2:]
-    # Sorted: a tile's triangles come in the level's order, whatever block it was made in.
-    among = np.sort(np.concatenate(_candidates(geometry, block)))
-    child_level = zooms[zoom + 1] if zoom + 1 < len(zooms) else None
-    if child_level is not None:
-        child_among = np.sort(np.concatenate(_candidates(prep.levels[child_level - 1], block)))
+    zoom, x0, y0, x1, y1, piece, child = task
     out = []
     for y in range(y0, y1 + 1):
         for x in range(x0, x1 + 1):
             if is_cancelled():
                 raise Cancelled()
             rect = tile_rectangle(zoom, x, y)
-            mesh = tile_mesh(prep, level, rect, among)
+            mesh = tile_mesh(piece, rect)
             if mesh is None:
                 continue
             children = []
-            if child_level is not None:
+            if child is not None:
                 children = [(cx, cy) for cy in (2 * y, 2 * y + 1) for cx in (2 * x, 2 * x + 1)
-                            if has_data(prep, child_level, tile_rectangle(zoom + 1, cx, cy), child_among)]
+                            if has_data(child, tile_rectangle(zoom + 1, cx, cy))]
             metadata = {"available": [ranges(children)] if children else []}
             data = encode_tile(rect, *mesh, metadata)
             out.append((zoom, x, y, gzip.compress(data, compresslevel=6, mtime=0), len(mesh[0]), len(mesh[4])))
@@ -517,52 +545,48 @@ def write_terrain(hierarchy_path, outdir, workers=1, progress=None, is_cancelled
     hierarchy_path = os.path.abspath(os.fspath(hierarchy_path))
     outdir = os.path.abspath(os.fspath(outdir))
     _check_outdir(outdir)
-    _prepared.pop(hierarchy_path, None)
+    prep = Prepared(open_hierarchy(hierarchy_path))
+    zooms = zoom_levels(prep.bounds)
+    log(f"zooms 0-{len(zooms) - 1}: " + ", ".join(
+        f"{z}: level {k} ({prep.bounds[k - 1]:g} m <= {zoom_error(z):.4g} m)" if prep.bounds[k - 1] <= zoom_error(z)
+        else f"{z}: level {k}" for z, k in enumerate(zooms)))
+    log(DATUM_NOTE)
+    # Every task's pieces are made here, before the workers start: the workers read no file.
+    tasks = list(_tasks(prep, zooms, _plan(prep, zooms)))
+    g = prep.levels[-1]
+    bounds = (g.lo_lon.min(), g.lo_lat.min(), g.hi_lon.max(), g.hi_lat.max())
+    prep = g = None  # the pieces hold what the tiles need
+    part = tempfile.mkdtemp(prefix=".aht-terrain-", dir=os.path.dirname(outdir))
+    written, done = [], [0]
+    figures = {"zooms": zooms, "tiles": [0] * len(zooms), "vertices": 0, "triangles": 0}
+
+    def on_result(result):
+        for zoom, x, y, data, vertices, triangles in result:
+            folder = os.path.join(part, str(zoom), str(x))
+            os.makedirs(folder, exist_ok=True)
+            with open(os.path.join(folder, f"{y}.terrain"), "xb") as f:
+                f.write(data)
+            written.append((zoom, x, y))
+            figures["tiles"][zoom] += 1
+            figures["vertices"] += vertices
+            figures["triangles"] += triangles
+        done[0] += 1
+        progress(done[0] / max(1, len(tasks)))
+
     try:
-        prep = prepared(hierarchy_path)
-        zooms = zoom_levels(prep.bounds)
-        tasks = _plan(prep, zooms)
-        log(f"zooms 0-{len(zooms) - 1}: " + ", ".join(
-            f"{z}: level {k} ({prep.bounds[k - 1]:g} m <= {zoom_error(z):.4g} m)" if prep.bounds[k - 1] <= zoom_error(z)
-            else f"{z}: level {k}" for z, k in enumerate(zooms)))
-        log(DATUM_NOTE)
-        parent = os.path.dirname(outdir)
-        part = tempfile.mkdtemp(prefix=".aht-terrain-", dir=parent)
-        written, done = [], [0]
-        figures = {"zooms": zooms, "tiles": [0] * len(zooms), "vertices": 0, "triangles": 0}
-
-        def on_result(result):
-            for zoom, x, y, data, vertices, triangles in result:
-                folder = os.path.join(part, str(zoom), str(x))
-                os.makedirs(folder, exist_ok=True)
-                with open(os.path.join(folder, f"{y}.terrain"), "xb") as f:
-                    f.write(data)
-                written.append((zoom, x, y))
-                figures["tiles"][zoom] += 1
-                figures["vertices"] += vertices
-                figures["triangles"] += triangles
-            done[0] += 1
-            progress(done[0] / max(1, len(tasks)))
-
-        try:
-            run_tasks(make_block, [(hierarchy_path, zooms, task) for task in tasks], workers=workers,
-                      is_cancelled=is_cancelled, on_result=on_result)
-            g = prep.levels[-1]
-            bounds = (g.lo_lon.min(), g.lo_lat.min(), g.hi_lon.max(), g.hi_lat.max())
-            name = os.path.splitext(os.path.basename(hierarchy_path))[0]
-            with open(os.path.join(part, "layer.json"), "x", encoding="utf-8") as f:
-                json.dump(layer_json(name, zooms, written, bounds), f, indent=1, sort_keys=True)
-                f.write("\n")
-            _chmod_tree(part)
-            if os.path.isdir(outdir):
-                os.rmdir(outdir)  # empty: checked before the work
-            os.rename(part, outdir)
-        except BaseException:
-            shutil.rmtree(part, ignore_errors=True)
-            raise
-        return figures
-    finally:
-        _prepared.pop(hierarchy_path, None)
+        run_tasks(make_block, tasks, workers=workers, is_cancelled=is_cancelled, on_result=on_result)
+        name = os.path.splitext(os.path.basename(hierarchy_path))[0]
+        with open(os.path.join(part, "layer.json"), "x", encoding="utf-8") as f:
+            json.dump(layer_json(name, zooms, written, bounds), f, indent=1, sort_keys=True)
+            f.write("\n")
+        _chmod_tree(part)
+        if os.path.isdir(outdir):
+            os.rmdir(outdir)  # empty: checked before the work
+        os.rename(part, outdir)
+    except BaseException:
+        shutil.rmtree(part, ignore_errors=True)
+        raise
+    return figures
 
 
 def _check_outdir(outdir):

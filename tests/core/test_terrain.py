@@ -150,6 +150,8 @@ def test_layer_json_names_exactly_the_files_written(pyramid):
         assert expand(ranges) == {(x, y) for (zz, x, y) in on_disk if zz == z}
     assert figures["tiles"] == [sum(1 for t in on_disk if t[0] == z) for z in range(13)]
     assert figures["tiles"][0] == 1 and figures["tiles"][12] == 25
+    # A client walks down from the roots: every tile's parent is there (the levels are nested).
+    assert all((z - 1, x // 2, y // 2) in on_disk for (z, x, y) in on_disk if z > 0)
 
 
 def test_every_tile_decodes_within_its_bounds_with_its_edge_lists_and_metadata(pyramid, decoded):

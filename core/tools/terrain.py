@@ -16,7 +16,8 @@ high-water-mark index code needs). Normals come from the whole level, not from t
 they agree along the borders too. Heights stay in metres above the DEM's vertical datum: no geoid
 is applied. Each tile depends on nothing but the hierarchy, so tiles are made in any order, in any
 process, with the same bytes (gzip with no time stamp). The caller reads the GeoPackage once and gives
-each block of tiles its piece of the level (Piece): the workers read no file.
+each block of tiles its piece of the level (Piece): the workers read no file. The zooms are made finest
+first, so that each tile's metadata names the children that were written.
 """
 import gzip
 import json
@@ -29,7 +30,7 @@ import tempfile
 import numpy as np
 
 from ..errors import Cancelled, InputError
-from ..parallel.pool import check_workers, run_tasks
+from ..parallel.pool import check_workers, run_tasks, shared_pool
 from .stored import open_hierarchy
 
 WGS84_A = 6378137.0
@@ -321,12 +322,6 @@ def tile_mesh(piece, rect):
     return lon[keep], lat[keep], z[keep], normals[keep], rank[inverse.ravel()].reshape(-1, 3)
 
 
-def has_data(piece, rect):
-    """Whether tile_mesh(piece, rect) would give triangles (for the metadata of the parent)."""
-    whole, crossing = _candidates(piece, rect)
-    return len(whole) > 0 or any(_cut(piece, t, rect) is not None for t in crossing.tolist())
-
-
 # -- encoding ---------------------------------------------------------------------------------
 
 def _float32_below(value):
@@ -480,22 +475,14 @@ def _plan(prep, zooms):
         for by in range(y0, y1 + 1, BLOCK):
             for bx in range(x0, x1 + 1, BLOCK):
                 tasks.append((zoom, bx, by, min(bx + BLOCK - 1, x1), min(by + BLOCK - 1, y1)))
-    # The finest zooms' blocks (the longest) first, so that the workers end together; the files do not
-    # depend on the order.
+    # The finest zoom first: the order they are made in (the files do not depend on it).
     return sorted(tasks, key=lambda task: -task[0])
 
 
-def _tasks(prep, zooms, blocks):
-    """Each block with its pieces (its zoom's level, and the next zoom's for the children's metadata)."""
-    for zoom, x0, y0, x1, y1 in blocks:
-        rect = tile_rectangle(zoom, x0, y0)[:2] + tile_rectangle(zoom, x1, y1)[2:]
-        child = Piece(prep, zooms[zoom + 1], rect) if zoom + 1 < len(zooms) else None
-        yield zoom, x0, y0, x1, y1, Piece(prep, zooms[zoom], rect), child
-
-
 def make_block(task, is_cancelled=lambda: False):
-    """The gzipped tiles of one block: [(zoom, x, y, bytes, vertices, triangles)] (tiles with data only)."""
-    zoom, x0, y0, x1, y1, piece, child = task
+    """The gzipped tiles of one block: [(zoom, x, y, bytes, vertices, triangles)] (tiles with data only).
+    task: (zoom, x0, y0, x1, y1, the block's Piece, the tiles written at zoom + 1 under the block)."""
+    zoom, x0, y0, x1, y1, piece, below = task
     out = []
     for y in range(y0, y1 + 1):
         for x in range(x0, x1 + 1):
@@ -505,10 +492,7 @@ def make_block(task, is_cancelled=lambda: False):
             mesh = tile_mesh(piece, rect)
             if mesh is None:
                 continue
-            children = []
-            if child is not None:
-                children = [(cx, cy) for cy in (2 * y, 2 * y + 1) for cx in (2 * x, 2 * x + 1)
-                            if has_data(child, tile_rectangle(zoom + 1, cx, cy))]
+            children = [(cx, cy) for cy in (2 * y, 2 * y + 1) for cx in (2 * x, 2 * x + 1) if (cx, cy) in below]
             metadata = {"available": [ranges(children)] if children else []}
             data = encode_tile(rect, *mesh, metadata)
             out.append((zoom, x, y, gzip.compress(data, compresslevel=6, mtime=0), len(mesh[0]), len(mesh[4])))
@@ -551,11 +535,9 @@ def write_terrain(hierarchy_path, outdir, workers=1, progress=None, is_cancelled
         f"{z}: level {k} ({prep.bounds[k - 1]:g} m <= {zoom_error(z):.4g} m)" if prep.bounds[k - 1] <= zoom_error(z)
         else f"{z}: level {k}" for z, k in enumerate(zooms)))
     log(DATUM_NOTE)
-    # Every task's pieces are made here, before the workers start: the workers read no file.
-    tasks = list(_tasks(prep, zooms, _plan(prep, zooms)))
+    blocks = _plan(prep, zooms)
     g = prep.levels[-1]
     bounds = (g.lo_lon.min(), g.lo_lat.min(), g.hi_lon.max(), g.hi_lat.max())
-    prep = g = None  # the pieces hold what the tiles need
     part = tempfile.mkdtemp(prefix=".aht-terrain-", dir=os.path.dirname(outdir))
     written, done = [], [0]
     figures = {"zooms": zooms, "tiles": [0] * len(zooms), "vertices": 0, "triangles": 0}
@@ -571,10 +553,23 @@ def write_terrain(hierarchy_path, outdir, workers=1, progress=None, is_cancelled
             figures["vertices"] += vertices
             figures["triangles"] += triangles
         done[0] += 1
-        progress(done[0] / max(1, len(tasks)))
+        progress(done[0] / max(1, len(blocks)))
+
+    def zoom_tasks(zoom):
+        """The zoom's blocks, each with its piece of the level (made here: the workers read no file) and
+        the tiles written under it one zoom down (for the metadata: the finer zooms are made first)."""
+        below = {(x, y) for (z, x, y) in written if z == zoom + 1}
+        for z, x0, y0, x1, y1 in blocks:
+            if z == zoom:
+                rect = tile_rectangle(z, x0, y0)[:2] + tile_rectangle(z, x1, y1)[2:]
+                mine = frozenset((x, y) for x, y in below if 2 * x0 <= x <= 2 * x1 + 1 and 2 * y0 <= y <= 2 * y1 + 1)
+                yield z, x0, y0, x1, y1, Piece(prep, zooms[z], rect), mine
 
     try:
-        run_tasks(make_block, tasks, workers=workers, is_cancelled=is_cancelled, on_result=on_result)
+        with shared_pool(workers):  # the same processes for every zoom
+            for zoom in reversed(range(len(zooms))):
+                run_tasks(make_block, list(zoom_tasks(zoom)), workers=workers, is_cancelled=is_cancelled,
+                          on_result=on_result)
         name = os.path.splitext(os.path.basename(hierarchy_path))[0]
         with open(os.path.join(part, "layer.json"), "x", encoding="utf-8") as f:
             json.dump(layer_json(name, zooms, written, bounds), f, indent=1, sort_keys=True)

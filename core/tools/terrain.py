@@ -360,7 +360,7 @@ def high_water_mark(indices):
 
 def oct_encode(normals):
     """(n, 2) uint8 oct-encoded unit vectors (CesiumJS's AttributeCompression.octEncode)."""
-    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    length = np.sqrt(np.sum(normals * normals, axis=1, keepdims=True))
     n = np.divide(normals, length, out=np.zeros_like(normals), where=length > 0)
     n = n / np.maximum(np.abs(n).sum(axis=1, keepdims=True), 1e-300)
     x, y = n[:, 0].copy(), n[:, 1].copy()
@@ -375,14 +375,18 @@ def horizon_occlusion_point(points, direction):
     None when the points allow none (they span too much of the globe)."""
     radii = np.array([WGS84_A, WGS84_A, WGS84_B])
     scaled_direction = direction / radii
-    scaled_direction = scaled_direction / np.linalg.norm(scaled_direction)
+    # No BLAS (dot, @, a vector's norm) here or anywhere in a tile: made in QGIS's own process (a zoom of
+    # one block is made by the caller), a dot product through BLAS gave other last bits than in python3's,
+    # and a tile must be the same bytes wherever it is made.
+    scaled_direction = scaled_direction / math.sqrt(float(np.sum(scaled_direction * scaled_direction)))
     scaled = points / radii
     magnitude_sq = np.sum(scaled * scaled, axis=1)
     magnitude = np.sqrt(magnitude_sq)
     unit = scaled / magnitude[:, None]
     magnitude_sq, magnitude = np.maximum(magnitude_sq, 1.0), np.maximum(magnitude, 1.0)
-    cos_alpha = unit @ scaled_direction
-    sin_alpha = np.linalg.norm(np.cross(unit, scaled_direction), axis=1)
+    cos_alpha = np.sum(unit * scaled_direction, axis=1)
+    cross = np.cross(unit, scaled_direction)
+    sin_alpha = np.sqrt(np.sum(cross * cross, axis=1))
     cos_beta = 1.0 / magnitude
     sin_beta = np.sqrt(magnitude_sq - 1.0) * cos_beta
     denominator = cos_alpha * cos_beta - sin_alpha * sin_beta

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .dem import filled_heights, read_dem, relief
-from .engine import triangulate
+from .engine import compiled, triangulate
 from .engine.inputs import BYTES_PER_POST, available_memory
 from .errors import InputError, OutputError
 from .geopackage import write_geopackage
@@ -98,11 +98,12 @@ def run(dem, output, tolerances, options=None, *, band=1, tile_size=0, workers=1
     else:
         read = f"Tolerances read as {_listed(tolerances)}"
     job = _tiled if tile_size else _whole
-    # Said once the DEM is read, as the work starts: a refusal before it stays one line.
+    # Said once the DEM is read, as the work starts: a refusal before it stays one line. Then which
+    # path the engine runs (numba's kernels or numpy: engine/compiled.py), choosing it.
     made = job(dem, output, tolerances, options, band=band, tile_size=tile_size, workers=workers,
                scheduler=scheduler, progress=progress, is_cancelled=is_cancelled, log=log, on_info=on_info,
                on_stage=on_stage, on_level=on_level, on_warning=on_warning, styles=styles,
-               on_read=lambda: on_info(read))
+               on_read=lambda: (on_info(read), on_info(compiled.describe())))
     for warning in level_warnings(made.hierarchy):
         on_warning(warning)
     progress(1.0)

@@ -13,6 +13,7 @@ non-Delaunay edge, so that the flips of a round are applied at once.
 """
 import numpy as np
 
+from . import compiled
 from .. import hierarchy as H
 from .patterns import row_max
 from .geometry import orient
@@ -90,6 +91,15 @@ def _candidates(mesh, ids, same_parent, among=None):
     triangle in one at most: interior edges (to triangles numbered in the range `among`
     only, if given) that are not Delaunay. An edge k = a-b of t = (a, b, c) with
     u = (b, a, d) across it (its edge j) becomes c-d."""
+    kernels = compiled.kernels()
+    if kernels is not None:
+        lo, hi = among if among is not None else (-1, -1)
+        found, gain = kernels.flip_candidates(ids.astype(np.int64), mesh.N, mesh.NE, mesh.anc, mesh.V, mesh.pr, mesh.pc,
+                                              mesh.slots(ids), lo, hi, same_parent, mesh.grid.dx, mesh.grid.dy, _EPS)
+        if not len(gain):
+            return None
+        e = dict(zip(("t", "u", "k", "j", "a", "b", "c", "d"), found))
+        return _take(e, kernels.independent(e["t"], e["u"], gain))
     t = np.repeat(ids, 3)
     k = np.tile(np.arange(3), len(ids))
     flat = t * 3 + k

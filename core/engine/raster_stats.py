@@ -13,6 +13,7 @@ the triangles that end a level need them.
 """
 import numpy as np
 
+from . import compiled
 from ..errors import Cancelled
 
 # Region codes of a post within its triangle.
@@ -32,6 +33,10 @@ _CHUNK_POSTS = 1 << 16
 # Triangles with more posts than this search their interior tile by tile.
 _LARGE_POSTS = 1 << 12
 _TILE = 8
+# Posts per call of the compiled kernel: its only temporaries are one triangle's, so the batch
+# is bounded only to check for a cancel now and then (~10 ms of work).
+_KERNEL_POSTS = 1 << 20
+_CHOSEN = object()
 
 
 class Grid:
@@ -119,7 +124,7 @@ def rasterise(R, C, vertices=True):
     return tri[span], row[span], col
 
 
-def triangle_stats(grid, R, C, Z, exact_edge, own_edge, is_cancelled=None, full=False):
+def triangle_stats(grid, R, C, Z, exact_edge, own_edge, is_cancelled=None, full=False, kernels=_CHOSEN):
     """Measure a batch of triangles.
 
     R, C: (m, 3) int vertices (counter-clockwise); Z: (m, 3) float64 vertex heights.
@@ -134,6 +139,8 @@ def triangle_stats(grid, R, C, Z, exact_edge, own_edge, is_cancelled=None, full=
     maximum (-1 where none), sse (m,) float64 and count (m,) int64 of the squared
     errors over the valid posts the triangle owns, vertices excluded (count -1: not
     measured, a large triangle), n_valid (m,) int64 valid posts in the closed triangle.
+
+    kernels: the compiled kernels (compiled.py) or None (numpy); by default the chosen path.
     """
     m = len(R)
     out = (np.full((m, 4), -1.0), np.full((m, 4), -1, np.int64), np.zeros(m), np.zeros(m, np.int64),
@@ -177,16 +184,25 @@ def triangle_stats(grid, R, C, Z, exact_edge, own_edge, is_cancelled=None, full=
     boundary = sum(np.gcd(np.abs(dr[k]), np.abs(dc[k])).astype(np.int64) for k in range(3))
     counts = (twice_area + boundary) // 2 + 1  # posts per closed triangle, by Pick's theorem
     large = np.zeros(m, bool) if full else counts > _LARGE_POSTS
-    for index, measure, size in ((np.flatnonzero(~large), _measure_small, counts),
-                                 (np.flatnonzero(large), _measure_large, counts // 4)):
+    if kernels is _CHOSEN:
+        kernels = compiled.kernels()
+    small = _measure_small if kernels is None else _compiled_small(kernels, grid, R, C, ints, floats, corner,
+                                                                   valid_vertices, counts, out)
+    for index, measure, size, chunk in ((np.flatnonzero(~large), small, counts,
+                                         _CHUNK_POSTS if kernels is None else _KERNEL_POSTS),
+                                        (np.flatnonzero(large), _measure_large, counts // 4, _CHUNK_POSTS)):
         ends = np.cumsum(size[index])
         lo = 0
         while lo < len(index):
             if is_cancelled is not None and is_cancelled():
                 raise Cancelled()
             base = ends[lo - 1] if lo else 0
-            hi = max(int(np.searchsorted(ends, base + _CHUNK_POSTS, side="right")), lo + 1)
+            hi = max(int(np.searchsorted(ends, base + chunk, side="right")), lo + 1)
             part = index[lo:hi]
+            if measure is not _measure_small and measure is not _measure_large:
+                measure(part)  # the compiled kernel writes into `out` itself
+                lo = hi
+                continue
             if part[-1] - part[0] == len(part) - 1:
                 part = slice(int(part[0]), int(part[-1]) + 1)  # a view, not a copy
             batch = dict(R=R[part], C=C[part], corner=corner[part], ints=ints[:, part], floats=floats[:, part],
@@ -195,6 +211,16 @@ def triangle_stats(grid, R, C, Z, exact_edge, own_edge, is_cancelled=None, full=
                 o_[part] = new
             lo = hi
     return out
+
+
+def _compiled_small(kernels, grid, R, C, ints, floats, corner, valid_vertices, counts, out):
+    """_measure_small by the compiled kernel: a function of the triangles' indices writing into `out`."""
+    corner = np.ascontiguousarray(corner)
+
+    def measure(index):
+        kernels.measure_small(index, R, C, ints, floats, corner, valid_vertices, counts, grid.z, grid.valid,
+                              grid.cols, grid.dx, grid.dy, *out)
+    return measure
 
 
 def _per_post(tri, t):

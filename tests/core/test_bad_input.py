@@ -24,6 +24,7 @@ import core.engine.mesh
 import core.engine.triangulate
 from core import Cancelled, InputError, build_hierarchy, check_output_path, read_dem, write_geopackage
 from core import __main__ as cli
+from core.engine import compiled
 from odd_files import tif, vector
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -279,7 +280,7 @@ def test_cli_cancel_in_the_middle_of_a_level_leaves_the_existing_file(tmp_path, 
     assert cli.main([SAMPLE_DEM, str(target), "--tolerances", "80,40,20", "-q"]) == 130
     # The series as read, said as the work started, then one line for the cancel.
     assert capsys.readouterr().err.strip().splitlines() == ["Tolerances read as 80, 40, 20 m: 3 levels",
-                                                            "cancelled: nothing was written"]
+                                                            compiled.describe(), "cancelled: nothing was written"]
     assert len(calls) == n + 1
     assert_untouched(tmp_path, target)
 

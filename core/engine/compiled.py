@@ -1,0 +1,128 @@
+# SPDX-License-Identifier: GPL-2.0-or-later
+"""Which path the engine runs: numba's compiled kernels (kernels.py) or numpy, chosen once.
+
+numba is optional: where it is installed and AHT_NUMBA is not "0" the kernels run, giving
+exactly the numpy path's output; where it is missing or fails to compile, the numpy path runs
+and describe() says why. numba is imported here only, lazily: a run that never measures a
+triangle (a refusal, a command on a hierarchy) does not pay for its import.
+
+Compiled code is cached (numba's cache=True) in NUMBA_CACHE_DIR when set, else in the folder
+given to set_cache_folder (the plugin gives its QGIS profile's), else in the user's cache
+($XDG_CACHE_HOME or ~/.cache)/aht/numba. Where no such folder is writable the kernels are
+compiled in every process without a cache: slower to start, never the numpy path for that.
+"""
+import contextlib
+import os
+import tempfile
+
+_FOLDER = None  # set_cache_folder's
+_chosen = None  # (kernels module or None, description), once chosen
+_caching = None  # the cache folder the kernels were defined with (None: no cache)
+
+
+def set_cache_folder(folder):
+    """Cache the compiled kernels in `folder` (unless NUMBA_CACHE_DIR says otherwise); to be
+    called before the first run of the engine."""
+    global _FOLDER
+    _FOLDER = folder
+
+
+def cache_folder():
+    """The folder where compiled kernels are cached, created if needed; None where it is not writable."""
+    folder = os.environ.get("NUMBA_CACHE_DIR") or _FOLDER or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "aht", "numba")
+    try:
+        os.makedirs(folder, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError:
+        return None
+    return folder
+
+
+def caching():
+    """kernels.py's cache flag: whether a cache folder was found (numba raises at definition
+    time for cache=True without a writable folder)."""
+    return _caching is not None
+
+
+def kernels():
+    """The compiled kernels module, or None: run the numpy path."""
+    return _choose()[0]
+
+
+def describe():
+    """One line for the log: the path the engine runs, and how to get numba where it is missing."""
+    return _choose()[1]
+
+
+def _choose():
+    global _chosen
+    if _chosen is None:
+        _chosen = _load()
+    return _chosen
+
+
+def _load():
+    if os.environ.get("AHT_NUMBA", "").strip() == "0":
+        return None, "engine: numpy (AHT_NUMBA=0)"
+    try:
+        import numba
+    except ImportError:
+        return None, ("engine: numpy (numba not installed: apt install python3-numba, "
+                      "or pip install numba in QGIS's Python, makes it faster)")
+    except Exception as e:  # a numba that does not work with this numpy, for example
+        return None, f"engine: numpy (numba could not be imported: {type(e).__name__}: {e})"
+    global _caching
+    _caching = cache_folder()
+    try:
+        module = _define(numba)
+        _warm_up(module)
+    except Exception as e:  # a numba or LLVM that cannot compile here: numpy gives the same output
+        return None, f"engine: numpy (numba {numba.__version__} failed: {type(e).__name__}: {e})"
+    where = f"cached in {_caching}" if _caching else "no writable cache folder: compiled in each run"
+    return module, f"engine: numba {numba.__version__} kernels ({where})"
+
+
+@contextlib.contextmanager
+def running(module):
+    """Run the kernels `module` (None: the numpy path) inside the block: for the tests, which
+    compare both paths in one process."""
+    global _chosen
+    saved = _choose()
+    _chosen = (module, "engine: numba kernels" if module is not None else "engine: numpy")
+    try:
+        yield
+    finally:
+        _chosen = saved
+
+
+def _define(numba):
+    """Import kernels.py with numba's cache folder set to ours while its functions are defined
+    (numba picks a function's cache locator then), without changing it for other numba users."""
+    import importlib
+    config = numba.core.config
+    saved = config.CACHE_DIR
+    config.CACHE_DIR = _caching or saved
+    try:
+        return importlib.import_module(".kernels", __package__)
+    finally:
+        config.CACHE_DIR = saved
+
+
+def _warm_up(module):
+    """Compile (or load from the cache) every kernel now, on the argument types of a run, so
+    that a numba that cannot compile is found before the run depends on it."""
+    import numpy as np
+    from .raster_stats import Grid, triangle_stats
+    grid = Grid(np.arange(16.0).reshape(4, 4), np.ones((4, 4), bool), (1.0, 1.0))
+    R, C = np.array([[0, 3, 3]]), np.array([[0, 0, 3]])
+    triangle_stats(grid, R, C, np.zeros((1, 3)), np.zeros((1, 3), bool), np.ones((1, 3), bool), kernels=module)
+    # Two triangles of a square, (0, 1, 2) and (0, 2, 3), across their diagonal: as flips._candidates passes them.
+    ids, pr, pc = np.arange(2), np.array([0, 3, 3, 0]), np.array([0, 0, 3, 3])
+    N = np.array([[-1, -1, 1], [-1, -1, 0]], np.int32)
+    NE = np.array([[0, 0, 2], [0, 0, 2]], np.int8)
+    V = np.array([[0, 1, 2], [0, 2, 3]], np.int32)
+    found, gain = module.flip_candidates(ids, N, NE, np.zeros(2, np.int32), V, pr, pc, np.arange(2, dtype=np.int32),
+                                         -1, -1, True, 1.0, 1.0, 1e-12)
+    module.independent(found[0], found[1], gain)

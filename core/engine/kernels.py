@@ -1,0 +1,246 @@
+# SPDX-License-Identifier: GPL-2.0-or-later
+"""The engine's hot paths compiled by numba, giving exactly the numpy path's output.
+
+Imported only through compiled.py, which chooses the cache folder first. Every float is
+computed from the same operands by the same operations in the same order as the numpy path
+(no fastmath: no fused multiply-adds, no reordering), so the output is bit-identical: the
+tests compare both paths array by array and by the golden digests. No function here is
+recursive: numba 0.56 segfaults loading a recursive function from its cache.
+"""
+import numba
+import numpy as np
+
+from . import compiled
+from .raster_stats import (EDGE0, EDGE1, EDGE2, F_REACH2, F_SCALE, F_Z, I_AREA, I_CORNER_COL, I_CORNER_ROW, I_DC,
+                           I_DR, I_FLAT, I_FOREIGN, I_OBTUSE, I_W0, INTERIOR, NONE)
+
+# error_model="numpy": no ZeroDivisionError checks (a division by zero gives inf, as in numpy).
+jit = numba.njit(cache=compiled.caching(), error_model="numpy")
+
+# numpy's pairwise summation (pairwise_sum in its loops): up to this many values, 8 accumulators.
+_PW_BLOCK = 128
+
+
+@jit
+def _block_sum(a, lo, n):
+    """numpy's pairwise_sum of a[lo:lo + n] for n <= 128."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[lo + i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    while i < n - n % 8:
+        r0 += a[lo + i]
+        r1 += a[lo + i + 1]
+        r2 += a[lo + i + 2]
+        r3 += a[lo + i + 3]
+        r4 += a[lo + i + 4]
+        r5 += a[lo + i + 5]
+        r6 += a[lo + i + 6]
+        r7 += a[lo + i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+@jit
+def pairwise_sum(a, lo, n):
+    """numpy's pairwise_sum of a[lo:lo + n]: halves (the first a multiple of 8) summed apart,
+    down to blocks of 128. Its recursion is unrolled on a stack (see the module's note)."""
+    if n <= _PW_BLOCK:
+        return _block_sum(a, lo, n)
+    # Frames (start, length, stage: 0 new, 1 first half summed, 2 both summed) and their sums.
+    starts = np.empty(64, np.int64)
+    lengths = np.empty(64, np.int64)
+    stages = np.zeros(64, np.int64)
+    sums = np.empty(65)
+    top, n_sums = 0, 0
+    starts[0], lengths[0] = lo, n
+    while top >= 0:
+        s, m = starts[top], lengths[top]
+        if m <= _PW_BLOCK:
+            sums[n_sums] = _block_sum(a, s, m)
+            n_sums += 1
+            top -= 1
+            continue
+        half = m // 2
+        half -= half % 8
+        if stages[top] == 0:
+            stages[top] = 1
+            top += 1
+            starts[top], lengths[top], stages[top] = s, half, 0
+        elif stages[top] == 1:
+            stages[top] = 2
+            top += 1
+            starts[top], lengths[top], stages[top] = s + half, m - half, 0
+        else:
+            n_sums -= 1
+            sums[n_sums - 1] = sums[n_sums - 1] + sums[n_sums]
+            top -= 1
+    return sums[0]
+
+
+@jit
+def reduceat_sum(a, n):
+    """np.add.reduceat's sum of a[:n] as one segment: the first value, plus the pairwise sum of the
+    rest (not np.add.reduce's, which sums in buffers of 8192 above that size)."""
+    return a[0] + pairwise_sum(a, 1, n - 1)
+
+
+@jit
+def measure_small(index, R, C, ints, floats, corner, valid_vertices, counts, z, valid, cols, dx, dy,
+                  top, found, sse, count, n_valid):
+    """raster_stats._measure_small of the triangles `index`, written into top, found, sse, count
+    and n_valid at their rows (top and found come filled with -1). The posts are visited in the
+    same raster order, so ties go to the smaller post index as there."""
+    most = 1
+    for i in index:
+        most = max(most, counts[i])
+    squares = np.empty(most)  # one triangle's squared errors, summed as np.add.reduceat does
+    for i in index:
+        r_lo = min(R[i, 0], R[i, 1], R[i, 2])
+        r_hi = max(R[i, 0], R[i, 1], R[i, 2])
+        c_lo = min(C[i, 0], C[i, 1], C[i, 2])
+        c_hi = max(C[i, 0], C[i, 1], C[i, 2])
+        dr0, dr1, dr2 = np.int64(ints[I_DR, i]), np.int64(ints[I_DR + 1, i]), np.int64(ints[I_DR + 2, i])
+        dc0, dc1, dc2 = np.int64(ints[I_DC, i]), np.int64(ints[I_DC + 1, i]), np.int64(ints[I_DC + 2, i])
+        e0, e1, e2 = np.int64(ints[I_W0, i]), np.int64(ints[I_W0 + 1, i]), np.int64(ints[I_W0 + 2, i])
+        area = np.int64(ints[I_AREA, i])
+        foreign, obtuse, flat = ints[I_FOREIGN, i], ints[I_OBTUSE, i], ints[I_FLAT, i] != 0
+        corner_row, corner_col = ints[I_CORNER_ROW, i], ints[I_CORNER_COL, i]
+        z0, z1, z2 = floats[F_Z, i], floats[F_Z + 1, i], floats[F_Z + 2, i]
+        s0, s1, s2 = floats[F_SCALE, i], floats[F_SCALE + 1, i], floats[F_SCALE + 2, i]
+        reach2 = floats[F_REACH2, i]
+        end = (obtuse + 2) % 3
+        n = n_counted = n_valid_posts = 0
+        for r in range(r_lo, r_hi + 1):
+            # The closed triangle's columns in this row, exactly: w_k = dr_k c + (e_k - dc_k r) >= 0.
+            lo, hi = c_lo, c_hi
+            for a, b in ((dr0, e0 - dc0 * r), (dr1, e1 - dc1 * r), (dr2, e2 - dc2 * r)):
+                if a > 0:
+                    lo = max(lo, -(b // a))
+                elif a < 0:
+                    hi = min(hi, b // -a)
+                elif b < 0:
+                    hi = lo - 1
+            for c in range(lo, hi + 1):
+                if (c == lo or c == hi) and ((r == R[i, 0] and c == C[i, 0]) or (r == R[i, 1] and c == C[i, 1])
+                                             or (r == R[i, 2] and c == C[i, 2])):
+                    continue  # vertices are left out, as in _measure_small
+                w0 = dr0 * c - dc0 * r + e0
+                w1 = dr1 * c - dc1 * r + e1
+                w2 = dr2 * c - dc2 * r + e2
+                if flat:
+                    surface = z0
+                else:
+                    surface = (w1 / area) * z0
+                    surface += (w2 / area) * z1
+                    surface += (w0 / area) * z2
+                post = r * cols + c
+                is_valid = valid[post]
+                error = abs(z[post] - surface) if is_valid else -1.0
+                d0, d1, d2 = abs(w0) * s0, abs(w1) * s1, abs(w2) * s2
+                # _drop_past_ends
+                py, px = (r - corner_row) * dy, (c - corner_col) * dx
+                if px * px + py * py < reach2:
+                    o = corner[i]
+                    past_start = px * o[2] + py * o[3] <= 0
+                    past_end = px * o[4] + py * o[5] >= 0
+                    if (obtuse == 0 and past_start) or (end == 0 and past_end):
+                        d0 = np.inf
+                    if (obtuse == 1 and past_start) or (end == 1 and past_end):
+                        d1 = np.inf
+                    if (obtuse == 2 and past_start) or (end == 2 and past_end):
+                        d2 = np.inf
+                # _regions
+                if d0 <= d1:
+                    region = EDGE0 if d0 <= d2 else EDGE2
+                else:
+                    region = EDGE1 if d1 <= d2 else EDGE2
+                if min(min(d0, d1), d2) >= 1.0:
+                    region = INTERIOR
+                bits = (1 if w0 == 0 else 0) | (2 if w1 == 0 else 0) | (4 if w2 == 0 else 0)
+                if bits == 3 or bits >= 5:
+                    region = NONE
+                # _region_maxima: the first post (raster order) reaching the largest error
+                if region != NONE and error > top[i, region]:
+                    top[i, region] = error
+                    found[i, region] = post
+                counted = is_valid and (bits & foreign) == 0
+                squares[n] = error * error if counted else 0.0
+                n += 1
+                n_counted += counted
+                n_valid_posts += is_valid
+        if n:
+            sse[i] = reduceat_sum(squares, n)
+            count[i] = n_counted
+        n_valid[i] = valid_vertices[i] + n_valid_posts
+
+
+@jit
+def flip_candidates(ids, N, NE, anc, V, pr, pc, slot, among_lo, among_hi, same_parent, dx, dy, eps):
+    """flips._candidates up to _independent: the interior edges of the sorted `ids` (once each,
+    to triangles in [among_lo, among_hi) if among_lo >= 0) that are not Delaunay and whose new
+    triangles are counter-clockwise, in the same order. Returns (t, u, k, j, a, b, c, d) as
+    one (8, n) array, and the gains."""
+    n = len(ids)
+    e = np.empty((8, 3 * n), np.int64)
+    gains = np.empty(3 * n)
+    m = 0
+    for x in range(n):
+        t = ids[x]
+        for k in range(3):
+            u = np.int64(N[t, k])
+            if u < 0 or (among_lo >= 0 and (u < among_lo or u >= among_hi)):
+                continue
+            if same_parent and anc[t] != anc[u]:
+                continue
+            at = min(max(np.int64(slot[u]), 0), n - 1)
+            if not (t < u or ids[at] != u):  # each edge once: from its smaller id, or its only side in ids
+                continue
+            j = np.int64(NE[t, k])
+            a, b, c, d = np.int64(V[t, k]), np.int64(V[t, (k + 1) % 3]), np.int64(V[t, (k + 2) % 3]), \
+                np.int64(V[u, (j + 2) % 3])
+            # _delaunay_gain
+            xd, yd = pc[d] * dx, pr[d] * dy
+            ax, ay = pc[a] * dx - xd, pr[a] * dy - yd
+            bx, by = pc[b] * dx - xd, pr[b] * dy - yd
+            cx, cy = pc[c] * dx - xd, pr[c] * dy - yd
+            al, bl, cl = ax * ax + ay * ay, bx * bx + by * by, cx * cx + cy * cy
+            det = ax * (by * cl - bl * cy) - ay * (bx * cl - bl * cx) + al * (bx * cy - by * cx)
+            size = al + bl + cl
+            gain = -det / (size * size)
+            if not gain > eps:
+                continue
+            # geometry.orient of (c, a, d) and (d, b, c)
+            if not ((pr[a] - pr[c]) * (pc[d] - pc[c]) - (pc[a] - pc[c]) * (pr[d] - pr[c]) > 0):
+                continue
+            if not ((pr[b] - pr[d]) * (pc[c] - pc[d]) - (pc[b] - pc[d]) * (pr[c] - pr[d]) > 0):
+                continue
+            e[0, m], e[1, m], e[2, m], e[3, m] = t, u, k, j
+            e[4, m], e[5, m], e[6, m], e[7, m] = a, b, c, d
+            gains[m] = gain
+            m += 1
+    return e[:, :m], gains[:m]
+
+
+@jit
+def independent(t, u, score):
+    """flips._independent: the edges ranked first (highest score, then first listed) by both
+    their triangles. In rank order, an edge is first for a triangle that no earlier edge touched."""
+    m = len(t)
+    top = 0
+    for i in range(m):
+        top = max(top, t[i], u[i])
+    seen = np.zeros(top + 1, np.bool_)
+    best = np.zeros(m, np.bool_)
+    for i in np.argsort(-score, kind="mergesort"):
+        best[i] = not seen[t[i]] and not seen[u[i]]
+        seen[t[i]] = seen[u[i]] = True
+    return best

@@ -1,0 +1,181 @@
+# SPDX-License-Identifier: GPL-2.0-or-later
+"""numba's kernels (core/engine/kernels.py) against the numpy path: exactly the same arrays, on
+real DEMs and on hypothesis grids; and how the path is chosen (core/engine/compiled.py)."""
+import dataclasses
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings, strategies as st
+
+from core import InputError, build_hierarchy
+from core.engine import compiled
+from core.engine.raster_stats import Grid, triangle_stats
+
+from test_engine import window
+from test_random_terrain import cases
+
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+@pytest.fixture(scope="module")
+def kernels():
+    module = compiled.kernels()
+    if module is None:
+        pytest.skip(compiled.describe())
+    return module
+
+
+def assert_same(a, b, where="hierarchy"):
+    """Every field of two hierarchies (or levels) equal, arrays bit for bit."""
+    for f in dataclasses.fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, tuple) and x and dataclasses.is_dataclass(x[0]):
+            assert len(x) == len(y)
+            for i, (p, q) in enumerate(zip(x, y)):
+                assert_same(p, q, f"{where}.{f.name}[{i}]")
+        elif isinstance(x, np.ndarray):
+            assert x.dtype == y.dtype and np.array_equal(x, y), f"{where}.{f.name}"
+        else:
+            assert x == y or (x != x and y != y), f"{where}.{f.name}: {x} != {y}"
+
+
+def both_paths(kernels, build):
+    with compiled.running(None):
+        expected = build()
+    with compiled.running(kernels):
+        got = build()
+    return expected, got
+
+
+# Real terrain: voids (N47E011, N45E006), a flat lake (S17W069), low relief; every option at stake.
+CROPS = {
+    "alps_voids": ("N47E011.hgt", 300, 420, 120),
+    "mont_blanc_voids": ("N45E006.hgt", 300, 300, 100),
+    "altiplano_lake": ("S17W069.hgt", 200, 360, 100),
+    "prairie": ("pysheds_dem.tif", 150, 150, 90),
+}
+CONFIGS = {
+    "default": {},
+    "paper": dict(start="rectangle", flips=False, guard=False, worst_first=False),
+    "defloriani": dict(method="defloriani"),
+    "percent_usual_capped": dict(significance="percent", percent=60.0, centre="usual",
+                                 max_triangles=(400, 1200, 3000, 0, 0)),
+    "rectangle_no_flips": dict(start="rectangle", flips=False),
+    "cell_5": dict(cell=5),
+}
+
+
+@pytest.mark.parametrize("config", CONFIGS)
+@pytest.mark.parametrize("crop", CROPS)
+def test_real_dems_give_the_same_hierarchy_on_both_paths(kernels, crop, config):
+    z, valid, spacing = window(*CROPS[crop])
+    assert_same(*both_paths(kernels, lambda: build_hierarchy(z, valid, spacing, (80, 40, 20, 10, 5),
+                                                             **CONFIGS[config])))
+
+
+@settings(max_examples=40, deadline=None)
+@given(cases())
+def test_random_grids_give_the_same_hierarchy_on_both_paths(kernels, case):
+    z, valid, spacing, tolerances, options = case
+
+    def build():
+        try:
+            return build_hierarchy(z, valid, spacing, tolerances, **options)
+        except InputError as e:  # a cap below the start's triangle count is refused, rightly
+            assume("the start has" not in str(e))
+            raise
+    assert_same(*both_paths(kernels, build))
+
+
+@st.composite
+def triangles(draw):
+    """Triangles over a real crop with voids (large ones too), with random exact and owned edges."""
+    rows, cols = 260, 300
+    n = draw(st.integers(1, 30))
+    seed = draw(st.integers(0, 2 ** 32 - 1))
+    rng = np.random.default_rng(seed)
+    reach = draw(st.sampled_from([3, 12, 60, 250]))
+    R = rng.integers(0, rows, (n, 1)) + rng.integers(-reach, reach + 1, (n, 3))
+    C = rng.integers(0, cols, (n, 1)) + rng.integers(-reach, reach + 1, (n, 3))
+    R, C = np.clip(R, 0, rows - 1), np.clip(C, 0, cols - 1)
+    area = (R[:, 1] - R[:, 0]) * (C[:, 2] - C[:, 0]) - (C[:, 1] - C[:, 0]) * (R[:, 2] - R[:, 0])
+    R, C = R[area != 0], C[area != 0]
+    turn = area[area != 0] < 0  # counter-clockwise on the map
+    R[turn], C[turn] = R[turn][:, [0, 2, 1]], C[turn][:, [0, 2, 1]]
+    exact, own = rng.random((len(R), 3)) < 0.3, rng.random((len(R), 3)) < 0.5
+    return R, C, exact, own, draw(st.booleans()), draw(st.sampled_from([(1.0, 1.0), (66.3, 92.6), (30.0, 7.5)]))
+
+
+@settings(max_examples=150, deadline=None)
+@given(triangles())
+def test_triangle_stats_are_the_same_on_both_paths(kernels, case):
+    R, C, exact, own, full, spacing = case
+    z, valid, _ = window("N47E011.hgt", 300, 420, 260, 300)
+    grid = Grid(z, valid, spacing)
+    Z = grid.z[R * grid.cols + C]
+    expected = triangle_stats(grid, R, C, Z, exact, own, full=full, kernels=None)
+    got = triangle_stats(grid, R, C, Z, exact, own, full=full, kernels=kernels)
+    for name, a, b in zip(("region_error", "region_post", "sse", "count", "n_valid"), expected, got):
+        assert a.dtype == b.dtype and np.array_equal(a, b), name
+
+
+def test_one_large_triangle_sums_as_reduceat_does(kernels):
+    """Above 8192 posts np.add.reduce sums in buffers and rounds otherwise: the kernel follows reduceat."""
+    z, valid, spacing = window("N45E006.hgt", 0, 0, 700)
+    grid = Grid(z, valid, spacing)
+    R, C = np.array([[0, 699, 699], [0, 699, 0]]), np.array([[0, 0, 699], [0, 699, 699]])
+    Z = grid.z[R * grid.cols + C]
+    exact, own = np.ones((2, 3), bool), np.ones((2, 3), bool)
+    expected = triangle_stats(grid, R, C, Z, exact, own, full=True, kernels=None)
+    got = triangle_stats(grid, R, C, Z, exact, own, full=True, kernels=kernels)
+    for a, b in zip(expected, got):
+        assert np.array_equal(a, b)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(1, 40000), st.integers(0, 2 ** 32 - 1))
+def test_the_sum_is_np_add_reduceat_s(kernels, n, seed):
+    a = np.random.default_rng(seed).random(n) * 1e3
+    a[a < 300] = 0.0
+    assert kernels.reduceat_sum(a, n) == np.add.reduceat(np.r_[a, 1.0], [0, n])[0]
+
+
+def chosen(env, code="print(compiled.describe())"):
+    done = subprocess.run([sys.executable, "-c", f"from core.engine import compiled\n{code}"], cwd=REPO,
+                          env={**os.environ, **env}, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    return done.stdout.strip()
+
+
+def test_aht_numba_0_runs_numpy():
+    assert chosen({"AHT_NUMBA": "0"}) == "engine: numpy (AHT_NUMBA=0)"
+
+
+def test_without_a_writable_cache_the_kernels_are_compiled_all_the_same(kernels):
+    # /dev/null is not a folder, not even for root.
+    said = chosen({"NUMBA_CACHE_DIR": "/dev/null/aht"}, "print(compiled.describe(), compiled.kernels() is None)")
+    assert said.startswith("engine: numba ") and said.endswith(
+        " kernels (no writable cache folder: compiled in each run) False"), said
+
+
+def test_the_cache_folder_is_numba_cache_dir_or_the_given_one_or_the_user_cache(tmp_path, monkeypatch):
+    monkeypatch.setattr(compiled, "_FOLDER", None)
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "numba"))
+    assert compiled.cache_folder() == str(tmp_path / "numba")
+    monkeypatch.delenv("NUMBA_CACHE_DIR")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert compiled.cache_folder() == str(tmp_path / "xdg" / "aht" / "numba")
+    compiled.set_cache_folder(str(tmp_path / "profile"))
+    assert compiled.cache_folder() == str(tmp_path / "profile")
+    assert os.path.isdir(tmp_path / "profile")
+
+
+def test_without_numba_the_numpy_path_runs_and_says_how_to_get_numba(monkeypatch):
+    monkeypatch.setitem(sys.modules, "numba", None)  # import numba raises ImportError
+    monkeypatch.delenv("AHT_NUMBA", raising=False)
+    module, said = compiled._load()
+    assert module is None
+    assert said.startswith("engine: numpy (numba not installed: apt install python3-numba, or pip install numba")

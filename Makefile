@@ -13,7 +13,7 @@ DEMO_TOLERANCES := 80,40,20,10
 
 DEB_PACKAGES := qgis python3-qgis qgis-providers python3-gdal gdal-bin python3-numpy python3-shapely python3-dask python3-distributed \
 	python3-pyproj python3-fiona python3-pytest python3-hypothesis python3-matplotlib python3-venv python3-flake8 python3-pep8-naming \
-	python3-markdown xvfb xauth
+	python3-markdown python3-numba xvfb xauth
 SUDO := $(if $(filter 0,$(shell id -u)),,sudo)
 
 # Headless QGIS: no display, a throwaway profile so runs never touch the user's settings, and no
@@ -39,8 +39,10 @@ deps:
 lint: deps
 	$(PYTHON) -m flake8
 
+# The engine's tests run again on the numpy path (numba, optional, is used where installed).
 test: deps lint
 	$(PYTHON) -m pytest tests/core
+	AHT_NUMBA=0 $(PYTHON) -m pytest -q tests/core/test_engine.py tests/core/test_raster_stats.py tests/core/test_golden.py
 	$(PYTHON) -m pytest tests/plugin
 	$(PYTHON) -m pytest tests/desktop
 

@@ -1,7 +1,10 @@
 # SPDX-License-Identifier: GPL-2.0-or-later
 """The plugin object: it only registers the Processing provider; the toolbox is the user interface."""
+import os
+
 from qgis.core import QgsApplication
 
+from .core.engine import compiled
 from .provider import AhtProvider
 
 
@@ -12,6 +15,8 @@ class AhtPlugin:
 
     def initProcessing(self):  # noqa: N802 - QGIS calls it (qgis_process calls only this)
         if self.provider is None:  # QGIS desktop calls initProcessing() and then initGui()
+            # numba's compiled kernels (if numba is there) are cached in the profile's folder.
+            compiled.set_cache_folder(os.path.join(QgsApplication.qgisSettingsDirPath(), "aht", "numba"))
             self.provider = AhtProvider()
             QgsApplication.processingRegistry().addProvider(self.provider)
 

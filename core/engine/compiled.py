@@ -7,7 +7,7 @@ and describe() says why. numba is imported here only, lazily: a run that never m
 triangle (a refusal, a command on a hierarchy) does not pay for its import.
 
 Compiled code is cached (numba's cache=True) in NUMBA_CACHE_DIR when set, else in the folder
-given to set_cache_folder (the plugin gives its QGIS profile's), else in the user's cache
+given to set_cache_folder (the plugin gives its QGIS profile's; in $AHT_NUMBA_CACHE_DIR), else in the user's cache
 ($XDG_CACHE_HOME or ~/.cache)/aht/numba. Where no such folder is writable the kernels are
 compiled in every process without a cache: slower to start, never the numpy path for that.
 """
@@ -15,7 +15,8 @@ import contextlib
 import os
 import tempfile
 
-_FOLDER = None  # set_cache_folder's
+# set_cache_folder's folder, in the environment so that spawned worker processes inherit it.
+FOLDER_VARIABLE = "AHT_NUMBA_CACHE_DIR"
 _chosen = None  # (kernels module or None, description), once chosen
 _caching = None  # the cache folder the kernels were defined with (None: no cache)
 
@@ -23,13 +24,12 @@ _caching = None  # the cache folder the kernels were defined with (None: no cach
 def set_cache_folder(folder):
     """Cache the compiled kernels in `folder` (unless NUMBA_CACHE_DIR says otherwise); to be
     called before the first run of the engine."""
-    global _FOLDER
-    _FOLDER = folder
+    os.environ[FOLDER_VARIABLE] = folder
 
 
 def cache_folder():
     """The folder where compiled kernels are cached, created if needed; None where it is not writable."""
-    folder = os.environ.get("NUMBA_CACHE_DIR") or _FOLDER or os.path.join(
+    folder = os.environ.get("NUMBA_CACHE_DIR") or os.environ.get(FOLDER_VARIABLE) or os.path.join(
         os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "aht", "numba")
     try:
         os.makedirs(folder, exist_ok=True)

@@ -7,6 +7,8 @@ computed from the same operands by the same operations in the same order as the 
 tests compare both paths array by array and by the golden digests. No function here is
 recursive: numba 0.56 segfaults loading a recursive function from its cache.
 """
+import math
+
 import numba
 import numpy as np
 
@@ -91,6 +93,60 @@ def reduceat_sum(a, n):
     """np.add.reduceat's sum of a[:n] as one segment: the first value, plus the pairwise sum of the
     rest (not np.add.reduce's, which sums in buffers of 8192 above that size)."""
     return a[0] + pairwise_sum(a, 1, n - 1)
+
+
+@jit
+def _gcd(a, b):
+    a, b = abs(a), abs(b)
+    while b:
+        a, b = b, a % b
+    return a
+
+
+@jit
+def triangle_setup(R, C, Z, exact, own, valid, cols, dx, dy, near, ints, floats, corner, valid_vertices, counts):
+    """raster_stats._setup, written into ints, floats, corner, valid_vertices and counts."""
+    for i in range(len(R)):
+        for k in range(3):
+            n = (k + 1) % 3
+            dr, dc = np.int64(R[i, n]) - R[i, k], np.int64(C[i, n]) - C[i, k]
+            ints[I_DR + k, i], ints[I_DC + k, i] = dr, dc
+            ints[I_W0 + k, i] = dc * R[i, k] - dr * C[i, k]
+            ex, ey = dc * dx, dr * dy
+            floats[F_SCALE + k, i] = 2.0 if exact[i, k] else dx * dy / (math.sqrt(ex * ex + ey * ey) * near)
+            floats[F_Z + k, i] = Z[i, k]
+        # The first corner k where edges k - 1 and k make an obtuse angle (-1: none).
+        obtuse = -1
+        for k in range(3):
+            p = (k + 2) % 3
+            ex, ey, ex_p, ey_p = ints[I_DC + k, i] * dx, ints[I_DR + k, i] * dy, ints[I_DC + p, i] * dx, \
+                ints[I_DR + p, i] * dy
+            dot = ex * ex_p + ey * ey_p
+            if dot > 0:
+                obtuse = k
+                break
+        o = max(obtuse, 0)
+        end = (o + 2) % 3
+        corner[i, 0], corner[i, 1] = R[i, o], C[i, o]
+        corner[i, 2], corner[i, 3] = (ints[I_DC + o, i] * dx) * dx, (ints[I_DR + o, i] * dy) * dy
+        corner[i, 4], corner[i, 5] = (ints[I_DC + end, i] * dx) * dx, (ints[I_DR + end, i] * dy) * dy
+        e1, e2 = math.hypot(corner[i, 2], corner[i, 3]), math.hypot(corner[i, 4], corner[i, 5])
+        sine = abs(corner[i, 2] * corner[i, 5] - corner[i, 3] * corner[i, 4]) / (e1 * e2)
+        reach = near / sine
+        floats[F_REACH2, i] = reach * reach if obtuse >= 0 else -1.0
+        ints[I_FOREIGN, i] = (0 if own[i, 0] else 1) | (0 if own[i, 1] else 2) | (0 if own[i, 2] else 4)
+        area = np.int64(ints[I_DR, i]) * (np.int64(C[i, 2]) - C[i, 0]) \
+            - np.int64(ints[I_DC, i]) * (np.int64(R[i, 2]) - R[i, 0])
+        ints[I_AREA, i] = area
+        ints[I_OBTUSE, i] = obtuse
+        ints[I_FLAT, i] = 1 if Z[i, 0] == Z[i, 1] and Z[i, 1] == Z[i, 2] else 0
+        ints[I_CORNER_ROW, i], ints[I_CORNER_COL, i] = R[i, o], C[i, o]
+        valid_vertices[i] = valid[np.int64(R[i, 0]) * cols + C[i, 0]] + valid[np.int64(R[i, 1]) * cols + C[i, 1]] \
+            + valid[np.int64(R[i, 2]) * cols + C[i, 2]]
+        boundary = _gcd(np.int64(ints[I_DR, i]), np.int64(ints[I_DC, i])) \
+            + _gcd(np.int64(ints[I_DR + 1, i]), np.int64(ints[I_DC + 1, i])) \
+            + _gcd(np.int64(ints[I_DR + 2, i]), np.int64(ints[I_DC + 2, i]))
+        counts[i] = (area + boundary) // 2 + 1  # posts per closed triangle, by Pick's theorem
 
 
 @jit

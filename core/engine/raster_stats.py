@@ -148,6 +148,49 @@ def triangle_stats(grid, R, C, Z, exact_edge, own_edge, is_cancelled=None, full=
     if m == 0:
         return out
     R, C = R.astype(grid.int), C.astype(grid.int)
+    if kernels is _CHOSEN:
+        kernels = compiled.kernels()
+    if kernels is None:
+        ints, floats, corner, valid_vertices, counts = _setup(grid, R, C, Z, exact_edge, own_edge)
+    else:
+        ints, floats = np.empty((I_CORNER_COL + 1, m), grid.int), np.empty((F_REACH2 + 1, m))
+        corner, valid_vertices, counts = np.empty((m, 6)), np.empty(m, np.int8), np.empty(m, np.int64)
+        kernels.triangle_setup(R, C, np.ascontiguousarray(Z, np.float64), np.ascontiguousarray(exact_edge, bool),
+                               np.ascontiguousarray(own_edge, bool), grid.valid, grid.cols, grid.dx, grid.dy,
+                               grid.near, ints, floats, corner, valid_vertices, counts)
+    large = np.zeros(m, bool) if full else counts > _LARGE_POSTS
+    small = _measure_small if kernels is None else _compiled_small(kernels, grid, R, C, ints, floats, corner,
+                                                                   valid_vertices, counts, out)
+    for index, measure, size, chunk in ((np.flatnonzero(~large), small, counts,
+                                         _CHUNK_POSTS if kernels is None else _KERNEL_POSTS),
+                                        (np.flatnonzero(large), _measure_large, counts // 4, _CHUNK_POSTS)):
+        ends = np.cumsum(size[index])
+        lo = 0
+        while lo < len(index):
+            if is_cancelled is not None and is_cancelled():
+                raise Cancelled()
+            base = ends[lo - 1] if lo else 0
+            hi = max(int(np.searchsorted(ends, base + chunk, side="right")), lo + 1)
+            part = index[lo:hi]
+            if measure is not _measure_small and measure is not _measure_large:
+                measure(part)  # the compiled kernel writes into `out` itself
+                lo = hi
+                continue
+            if part[-1] - part[0] == len(part) - 1:
+                part = slice(int(part[0]), int(part[-1]) + 1)  # a view, not a copy
+            batch = dict(R=R[part], C=C[part], corner=corner[part], ints=ints[:, part], floats=floats[:, part],
+                         valid_vertices=valid_vertices[part])
+            for o_, new in zip(out, measure(grid, batch)):
+                o_[part] = new
+            lo = hi
+    return out
+
+
+def _setup(grid, R, C, Z, exact_edge, own_edge):
+    """What every post needs of its triangle: (ints, floats) one row per field (I_ and F_ above),
+    the obtuse corner (m, 6): its row, col and its two edges in ground units squared; the valid
+    vertices and the posts of each closed triangle."""
+    m = len(R)
     # Per-triangle work on rows of (3, m) arrays: numpy is slow along a short axis.
     Rt, Ct, Zt = (np.ascontiguousarray(a.T) for a in (R, C, Z))
     nxt, prv = [1, 2, 0], [2, 0, 1]
@@ -183,34 +226,7 @@ def triangle_stats(grid, R, C, Z, exact_edge, own_edge, is_cancelled=None, full=
     twice_area = area.astype(np.int64)
     boundary = sum(np.gcd(np.abs(dr[k]), np.abs(dc[k])).astype(np.int64) for k in range(3))
     counts = (twice_area + boundary) // 2 + 1  # posts per closed triangle, by Pick's theorem
-    large = np.zeros(m, bool) if full else counts > _LARGE_POSTS
-    if kernels is _CHOSEN:
-        kernels = compiled.kernels()
-    small = _measure_small if kernels is None else _compiled_small(kernels, grid, R, C, ints, floats, corner,
-                                                                   valid_vertices, counts, out)
-    for index, measure, size, chunk in ((np.flatnonzero(~large), small, counts,
-                                         _CHUNK_POSTS if kernels is None else _KERNEL_POSTS),
-                                        (np.flatnonzero(large), _measure_large, counts // 4, _CHUNK_POSTS)):
-        ends = np.cumsum(size[index])
-        lo = 0
-        while lo < len(index):
-            if is_cancelled is not None and is_cancelled():
-                raise Cancelled()
-            base = ends[lo - 1] if lo else 0
-            hi = max(int(np.searchsorted(ends, base + chunk, side="right")), lo + 1)
-            part = index[lo:hi]
-            if measure is not _measure_small and measure is not _measure_large:
-                measure(part)  # the compiled kernel writes into `out` itself
-                lo = hi
-                continue
-            if part[-1] - part[0] == len(part) - 1:
-                part = slice(int(part[0]), int(part[-1]) + 1)  # a view, not a copy
-            batch = dict(R=R[part], C=C[part], corner=corner[part], ints=ints[:, part], floats=floats[:, part],
-                         valid_vertices=valid_vertices[part])
-            for o_, new in zip(out, measure(grid, batch)):
-                o_[part] = new
-            lo = hi
-    return out
+    return ints, floats, corner, valid_vertices, counts
 
 
 def _compiled_small(kernels, grid, R, C, ints, floats, corner, valid_vertices, counts, out):

@@ -12,7 +12,7 @@ from hypothesis import assume, given, settings, strategies as st
 
 from core import InputError, build_hierarchy
 from core.engine import compiled
-from core.engine.raster_stats import Grid, triangle_stats
+from core.engine.raster_stats import Grid, _setup, triangle_stats
 
 from test_engine import window
 from test_random_terrain import cases
@@ -120,6 +120,14 @@ def test_triangle_stats_are_the_same_on_both_paths(kernels, case):
     got = triangle_stats(grid, R, C, Z, exact, own, full=full, kernels=kernels)
     for name, a, b in zip(("region_error", "region_post", "sse", "count", "n_valid"), expected, got):
         assert a.dtype == b.dtype and np.array_equal(a, b), name
+    # The set-up too, whose last bits the outputs above seldom show (an obtuse corner's reach).
+    R, C, m = R.astype(grid.int), C.astype(grid.int), len(R)
+    setup = (np.empty((15, m), grid.int), np.empty((7, m)), np.empty((m, 6)), np.empty(m, np.int8),
+             np.empty(m, np.int64))
+    kernels.triangle_setup(R, C, Z, exact, own, grid.valid, grid.cols, grid.dx, grid.dy, grid.near, *setup)
+    for name, a, b in zip(("ints", "floats", "corner", "valid_vertices", "counts"),
+                          _setup(grid, R, C, Z, exact, own), setup):
+        assert np.array_equal(a, b), name
 
 
 def test_one_large_triangle_sums_as_reduceat_does(kernels):
@@ -162,12 +170,13 @@ def test_without_a_writable_cache_the_kernels_are_compiled_all_the_same(kernels)
 
 
 def test_the_cache_folder_is_numba_cache_dir_or_the_given_one_or_the_user_cache(tmp_path, monkeypatch):
-    monkeypatch.setattr(compiled, "_FOLDER", None)
+    monkeypatch.delenv(compiled.FOLDER_VARIABLE, raising=False)
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "numba"))
     assert compiled.cache_folder() == str(tmp_path / "numba")
     monkeypatch.delenv("NUMBA_CACHE_DIR")
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
     assert compiled.cache_folder() == str(tmp_path / "xdg" / "aht" / "numba")
+    monkeypatch.setenv(compiled.FOLDER_VARIABLE, "")  # set_cache_folder's: undone after the test
     compiled.set_cache_folder(str(tmp_path / "profile"))
     assert compiled.cache_folder() == str(tmp_path / "profile")
     assert os.path.isdir(tmp_path / "profile")

@@ -126,3 +126,6 @@ def _warm_up(module):
     found, gain = module.flip_candidates(ids, N, NE, np.zeros(2, np.int32), V, pr, pc, np.arange(2, dtype=np.int32),
                                          -1, -1, True, 1.0, 1.0, 1e-12)
     module.independent(found[0], found[1], gain)
+    err, arg = np.zeros((2, 4)), np.zeros((2, 4), np.int32)
+    module.failing(ids, err, N, NE, 1.0)
+    module.region_errors(ids, err, arg, N, NE)

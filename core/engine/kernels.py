@@ -300,3 +300,52 @@ def independent(t, u, score):
         best[i] = not seen[t[i]] and not seen[u[i]]
         seen[t[i]] = seen[u[i]] = True
     return best
+
+
+@jit
+def _maximum(a, b):
+    """np.maximum of two floats: NaN if either is, else the larger (the first when equal)."""
+    if a != a:
+        return a
+    if b != b:
+        return b
+    return a if a >= b else b
+
+
+@jit
+def failing(ids, err, N, NE, tol):
+    """Mesh.failing's test: whether each triangle `ids` has an error above `tol` in one of its
+    regions, its edges' errors seen from across included."""
+    out = np.empty(len(ids), np.bool_)
+    for x in range(len(ids)):
+        t = ids[x]
+        own = _maximum(_maximum(_maximum(err[t, 0], err[t, 1]), err[t, 2]), err[t, 3])
+        across = -1.0
+        for k in range(3):
+            n = N[t, k]
+            value = err[n, 1 + NE[t, k]] if n >= 0 else -1.0
+            across = value if k == 0 else _maximum(across, value)
+        out[x] = _maximum(own, across) > tol
+    return out
+
+
+@jit
+def region_errors(ids, err, arg, N, NE):
+    """Mesh.region_errors: (interior, IA, E, EA, emax, nb, ne) of the triangles `ids`; an edge's
+    error over both its sides: the larger, then the smaller post index, as seen from either."""
+    m = len(ids)
+    interior, IA, emax = np.empty(m), np.empty(m, np.int64), np.empty(m)
+    E, EA = np.empty((m, 3)), np.empty((m, 3), np.int64)
+    nb, ne = np.empty((m, 3), np.int64), np.empty((m, 3), np.int64)
+    for x in range(m):
+        t = ids[x]
+        interior[x], IA[x] = err[t, 0], arg[t, 0]
+        for k in range(3):
+            n, e = np.int64(N[t, k]), np.int64(NE[t, k])
+            nb[x, k], ne[x, k] = n, e
+            e_own, a_own = err[t, 1 + k], np.int64(arg[t, 1 + k])
+            e_nb, a_nb = (err[n, 1 + e], np.int64(arg[n, 1 + e])) if n >= 0 else (-1.0, np.int64(-1))
+            take = e_nb > e_own or (e_nb == e_own and a_nb >= 0 and (a_own < 0 or a_nb < a_own))
+            E[x, k], EA[x, k] = (e_nb, a_nb) if take else (e_own, a_own)
+        emax[x] = _maximum(err[t, 0], _maximum(_maximum(E[x, 0], E[x, 1]), E[x, 2]))
+    return interior, IA, E, EA, emax, nb, ne

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import capped
+from . import compiled
 from . import guard
 from .. import hierarchy as H
 from . import planning
@@ -298,6 +299,9 @@ class Mesh:
 
     def failing(self, ids, tol):
         """Those of `ids` with an error above `tol` in one of their four regions."""
+        kernels = compiled.kernels()
+        if kernels is not None:
+            return ids[kernels.failing(ids.astype(np.int64), self.err, self.N, self.NE, tol)]
         err = self.err[ids]
         nb, ne = self.N[ids], self.NE[ids]
         e_nb = np.where(nb >= 0, self.err.ravel()[np.maximum(nb, 0).astype(np.int64) * 4 + 1 + ne], -1.0)
@@ -305,6 +309,9 @@ class Mesh:
 
     def region_errors(self, ids):
         """The four region errors of each triangle; an edge's error is over both its sides."""
+        kernels = compiled.kernels()
+        if kernels is not None:
+            return Regions(*kernels.region_errors(ids.astype(np.int64), self.err, self.arg, self.N, self.NE))
         err, arg = self.err[ids], self.arg[ids]
         nb, ne = self.N[ids].astype(np.int64), self.NE[ids].astype(np.int64)
         has = nb >= 0

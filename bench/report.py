@@ -314,6 +314,7 @@ class Document:
                  f"| pydelatin, one {s['tolerances'][-1]} m mesh | {fmt(s['delatin_s'], 2)} | 1 |",
                  f"| engine (build_hierarchy) | {fmt(s['engine_s'], 2)} | {fmt(s['engine_ratio'], 1)} "
                  f"(target: at most 8.7: {lean.met(s['engine_ratio'] <= 8.7)}) |",
+                 *self._numpy_engine_row(s),
                  f"| whole run in one process (read, build, write GeoPackage) | {fmt(s['whole_run_s'], 2)} | "
                  f"{fmt(s['whole_ratio'], 1)} |",
                  *self._end_to_end_rows(s, runs),
@@ -321,12 +322,30 @@ class Document:
                  f"Where the whole run's time goes: the engine {s['engine_s'] / s['whole_run_s']:.0%}, reading "
                  f"and writing {1 - s['engine_s'] / s['whole_run_s']:.0%}.", "",
                  *self._end_to_end_memory(runs),
+                 *self._paths_line(s),
                  f"A cancel is answered within {s['cancel_gap_s']:.2f} s: the widest gap between two of the "
                  "engine's is_cancelled() calls in those runs (target: under a second).", "",
                  f"Peak resident memory of a fresh process reading the DEM and building the hierarchy: "
                  f"{memory['peak_mb']:.0f} MB (after imports {memory['imports_mb']:.0f} MB, after reading "
                  f"{memory['read_mb']:.0f} MB; target: at most 1 GB).", "")
         self.speed_result = s
+
+    @staticmethod
+    def _numpy_engine_row(s):
+        if s["engine_numpy_s"] is None:
+            return []
+        return [f"| engine on the numpy path (AHT_NUMBA=0) | {fmt(s['engine_numpy_s'], 2)} | "
+                f"{fmt(s['engine_numpy_s'] / s['delatin_s'], 1)} |"]
+
+    @staticmethod
+    def _paths_line(s):
+        """The engine's path, and the compiled kernels against the numpy path (issue 32)."""
+        path = s["engine_path"].removeprefix("engine: ")
+        if s["engine_numpy_s"] is None:
+            return [f"The engine ran on the numpy path ({path}): no ratio to the compiled kernels.", ""]
+        ratio = s["engine_numpy_s"] / s["engine_s"]
+        return [f"The engine's path: {path}. Against the numpy path, measured run by run in turn: "
+                f"**{ratio:.2f}x** faster (target: at least 3x: {lean.met(ratio >= 3)}).", ""]
 
     @staticmethod
     def _end_to_end_rows(s, runs):

@@ -2,12 +2,14 @@
 """Speed, memory and scale: every time is a median, every ratio against pydelatin in the same run."""
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
 import time
 
 from core import build_hierarchy, read_dem, write_geopackage
+from core.engine import compiled
 
 from .anchors import delatin_mesh
 from .common import filled, growth_exponent, median_time, nlogn_exponent, window
@@ -20,7 +22,8 @@ def engine_against_delatin(path, tolerances, repeat):
     finest tolerance of the same DEM."""
     d = read_dem(path)
     gaps = CancelGaps()
-    engine, h = median_time(lambda: build_hierarchy(d.z, d.valid, d.spacing, tolerances, is_cancelled=gaps), repeat)
+    engine, engine_numpy, h = both_paths(
+        lambda: build_hierarchy(d.z, d.valid, d.spacing, tolerances, is_cancelled=gaps), repeat)
     delatin, (r, c, t) = median_time(lambda: delatin_mesh(d.z, tolerances[-1]), repeat)
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "run.gpkg")
@@ -30,9 +33,26 @@ def engine_against_delatin(path, tolerances, repeat):
             write_geopackage(out, build_hierarchy(dem.z, dem.valid, dem.spacing, tolerances), dem)
         whole, _ = median_time(whole_run, repeat)
     return {"dem": os.path.basename(path), "shape": d.z.shape, "tolerances": list(tolerances), "repeat": repeat,
-            "engine_s": engine, "whole_run_s": whole, "delatin_s": delatin, "delatin_triangles": len(t),
+            "engine_s": engine, "engine_numpy_s": engine_numpy, "engine_path": compiled.describe(),
+            "whole_run_s": whole, "delatin_s": delatin, "delatin_triangles": len(t),
             "engine_ratio": engine / delatin, "whole_ratio": whole / delatin,
             "levels": [level.n_triangles for level in h.levels], "cancel_gap_s": gaps.widest}
+
+
+def both_paths(fn, repeat):
+    """(median seconds on the engine's chosen path, on the numpy path, the last result): run by run,
+    numpy then the chosen path, so that a loaded machine weighs on both alike. The numpy figure
+    is None where the chosen path is numpy (numba missing, or AHT_NUMBA=0)."""
+    if compiled.kernels() is None:
+        seconds, result = median_time(fn, repeat)
+        return seconds, None, result
+    chosen, plain, result = [], [], None
+    for _ in range(repeat):
+        with compiled.running(None):
+            plain.append(median_time(fn, 1)[0])
+        seconds, result = median_time(fn, 1)
+        chosen.append(seconds)
+    return statistics.median(chosen), statistics.median(plain), result
 
 
 class CancelGaps:

@@ -345,7 +345,8 @@ def test_cli_engine_exception_exits_non_zero_and_writes_nothing(tmp_path, existi
 def test_cli_engine_exception_is_one_line(tmp_path):
     done = run_failing_cli(tmp_path / "out.gpkg")
     said = done.stderr.strip().splitlines()
-    assert said[0].startswith("Tolerances read as "), said  # the work had started
-    err = "\n".join(said[1:])
+    # The work had started: the series as read, and which path the engine runs.
+    assert said[0].startswith("Tolerances read as ") and said[1].startswith("engine: "), said
+    err = "\n".join(said[2:])
     assert "Traceback" not in err and len(err.splitlines()) == 1, err
     assert err.startswith("error: ") and "injected engine failure" in err

@@ -100,10 +100,11 @@ def run(dem, output, tolerances, options=None, *, band=1, tile_size=0, workers=1
     job = _tiled if tile_size else _whole
     # Said once the DEM is read, as the work starts: a refusal before it stays one line. Then which
     # path the engine runs (numba's kernels or numpy: engine/compiled.py), choosing it.
-    made = job(dem, output, tolerances, options, band=band, tile_size=tile_size, workers=workers,
-               scheduler=scheduler, progress=progress, is_cancelled=is_cancelled, log=log, on_info=on_info,
-               on_stage=on_stage, on_level=on_level, on_warning=on_warning, styles=styles,
-               on_read=lambda: (on_info(read), on_info(compiled.describe())))
+    with compiled.for_run() as engine_path:
+        made = job(dem, output, tolerances, options, band=band, tile_size=tile_size, workers=workers,
+                   scheduler=scheduler, progress=progress, is_cancelled=is_cancelled, log=log, on_info=on_info,
+                   on_stage=on_stage, on_level=on_level, on_warning=on_warning, styles=styles,
+                   on_read=lambda posts: (on_info(read), on_info(engine_path(posts))))
     for warning in level_warnings(made.hierarchy):
         on_warning(warning)
     progress(1.0)
@@ -138,7 +139,7 @@ def _whole(path, output, tolerances, options, *, band, workers, progress, is_can
     """The DEM in one piece, triangulated in this process."""
     on_stage("read")
     dem = read_dem(path, band=band)
-    on_read()
+    on_read(dem.z.size)
     for warning in dem.warnings:
         on_warning(warning)
     progress(READ_END)
@@ -168,8 +169,8 @@ def _tiled(path, output, tolerances, options, *, band, tile_size, workers, sched
     private directory beside the output (safe_output.RunDirectory, the writer's too), removed whatever
     happens, and are merged into one GeoPackage."""
     on_stage("tiles", tile_size=tile_size)
-    read_dem(path, band, header_only=True)
-    on_read()
+    header = read_dem(path, band, header_only=True)
+    on_read(header.z.size)
     plan = plan_tiles(path, tile_size, tolerances, options, band=band, is_cancelled=is_cancelled)
     progress(PLAN_END)
     if not scheduler:  # no more processes than tiles, nor than memory holds

@@ -6,10 +6,15 @@ exactly the numpy path's output; where it is missing or fails to compile, the nu
 and describe() says why. numba is imported here only, lazily: a run that never measures a
 triangle (a refusal, a command on a hierarchy) does not pay for its import.
 
+A run (pipeline.run) on a DEM of fewer than MIN_POSTS posts takes the numpy path unless
+AHT_NUMBA is "1": loading numba and the cached kernels (~0.6 s), let alone compiling them once
+(~7 s), costs more than they save there. build_hierarchy called alone takes the chosen path.
+
 Compiled code is cached (numba's cache=True) in NUMBA_CACHE_DIR when set, else in the folder
-given to set_cache_folder (the plugin gives its QGIS profile's; in $AHT_NUMBA_CACHE_DIR), else in the user's cache
-($XDG_CACHE_HOME or ~/.cache)/aht/numba. Where no such folder is writable the kernels are
-compiled in every process without a cache: slower to start, never the numpy path for that.
+given to set_cache_folder (the plugin gives its QGIS profile's; in $AHT_NUMBA_CACHE_DIR), else
+in the user's cache ($XDG_CACHE_HOME or ~/.cache)/aht/numba. Where no such folder is writable
+the kernels are compiled in every process without a cache: slower to start, never the numpy
+path for that.
 """
 import contextlib
 import os
@@ -18,6 +23,9 @@ import tempfile
 # set_cache_folder's folder, in the environment so that spawned worker processes inherit it.
 FOLDER_VARIABLE = "AHT_NUMBA_CACHE_DIR"
 _chosen = None  # (kernels module or None, description), once chosen
+_run = None  # the same, for the run going on (for_run), or set by running()
+# Where the kernels pay for their loading, measured on N44W072 and the demo DEM (README, Speed).
+MIN_POSTS = 250_000
 _caching = None  # the cache folder the kernels were defined with (None: no cache)
 
 
@@ -48,12 +56,32 @@ def caching():
 
 def kernels():
     """The compiled kernels module, or None: run the numpy path."""
-    return _choose()[0]
+    return (_run or _choose())[0]
 
 
 def describe():
     """One line for the log: the path the engine runs, and how to get numba where it is missing."""
-    return _choose()[1]
+    return (_run or _choose())[1]
+
+
+@contextlib.contextmanager
+def for_run():
+    """A run's block; it yields choose(posts), which sets the path for the rest of the block by
+    the DEM's size (MIN_POSTS) and returns describe()'s line."""
+    global _run
+    saved = _run
+
+    def choose(posts):
+        global _run
+        if saved is None:  # running() decides, if it has
+            forced = os.environ.get("AHT_NUMBA", "").strip() in ("0", "1")
+            _run = (None, f"engine: numpy (a DEM of {posts:,} posts, under the {MIN_POSTS:,} from which "
+                          "numba's kernels pay for their loading)") if posts < MIN_POSTS and not forced else None
+        return describe()
+    try:
+        yield choose
+    finally:
+        _run = saved
 
 
 def _choose():
@@ -88,13 +116,13 @@ def _load():
 def running(module):
     """Run the kernels `module` (None: the numpy path) inside the block: for the tests, which
     compare both paths in one process."""
-    global _chosen
-    saved = _choose()
-    _chosen = (module, "engine: numba kernels" if module is not None else "engine: numpy")
+    global _run
+    saved = _run
+    _run = (module, "engine: numba kernels" if module is not None else "engine: numpy")
     try:
         yield
     finally:
-        _chosen = saved
+        _run = saved
 
 
 def _define(numba):

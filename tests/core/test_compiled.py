@@ -182,6 +182,18 @@ def test_the_cache_folder_is_numba_cache_dir_or_the_given_one_or_the_user_cache(
     assert os.path.isdir(tmp_path / "profile")
 
 
+def test_a_run_on_a_small_dem_takes_the_numpy_path_unless_told(kernels, tmp_path, monkeypatch):
+    from core import run
+    demo = os.path.join(REPO, "resources", "mount_washington_srtm3.tif")  # 200 x 200 posts
+    for value, expected in (("", "engine: numpy (a DEM of 40,000 posts, under the 250,000 from which numba's "
+                                 "kernels pay for their loading)"), ("1", compiled.describe())):
+        monkeypatch.setenv("AHT_NUMBA", value)
+        said = []
+        run(demo, tmp_path / "tin.gpkg", "80,40", on_info=said.append)
+        assert said[1] == expected and compiled.describe() == compiled._choose()[1]
+    assert compiled.describe().startswith("engine: numba ")
+
+
 def test_without_numba_the_numpy_path_runs_and_says_how_to_get_numba(monkeypatch):
     monkeypatch.setitem(sys.modules, "numba", None)  # import numba raises ImportError
     monkeypatch.delenv("AHT_NUMBA", raising=False)

@@ -5,6 +5,7 @@ import os
 from qgis.core import QgsApplication
 
 from .core.engine import compiled
+from .core.parallel.pool import python_executable
 from .provider import AhtProvider
 
 
@@ -22,6 +23,12 @@ class AhtPlugin:
 
     def initGui(self):  # noqa: N802 - QGIS calls it
         self.initProcessing()
+        # QGIS desktop only (qgis_process calls initProcessing alone): numba's kernels, if numba is
+        # there and they are not cached yet, are compiled in the background for the first large run.
+        try:
+            compiled.warm_in_background(python_executable())
+        except Exception:  # no Python found, no process started: the first large run compiles them
+            pass
 
     def unload(self):
         if self.provider is not None:

@@ -10,10 +10,12 @@ import numpy as np
 import pytest
 from hypothesis import assume, given, settings, strategies as st
 
-from core import InputError, build_hierarchy
+from core import InputError, build_hierarchy, run
 from core.engine import compiled
 from core.engine.raster_stats import Grid, _setup, triangle_stats
 
+import data
+from golden import GOLDEN, GOLDEN_CASES, content_digest
 from test_engine import window
 from test_random_terrain import cases
 
@@ -183,7 +185,6 @@ def test_the_cache_folder_is_numba_cache_dir_or_the_given_one_or_the_user_cache(
 
 
 def test_a_run_on_a_small_dem_takes_the_numpy_path_unless_told(kernels, tmp_path, monkeypatch):
-    from core import run
     demo = os.path.join(REPO, "resources", "mount_washington_srtm3.tif")  # 200 x 200 posts
     for value, expected in (("", "engine: numpy (a DEM of 40,000 posts, under the 250,000 from which numba's "
                                  "kernels pay for their loading)"), ("1", compiled.describe())):
@@ -200,3 +201,29 @@ def test_without_numba_the_numpy_path_runs_and_says_how_to_get_numba(monkeypatch
     module, said = compiled._load()
     assert module is None
     assert said.startswith("engine: numpy (numba not installed: apt install python3-numba, or pip install numba")
+
+
+def test_a_run_without_numba_writes_the_golden_file(tmp_path):
+    """A Python without numba (a QGIS without it): the numpy path, said so, and the same file."""
+    file, _, options = GOLDEN_CASES["helens_cell12"]
+    out = tmp_path / "tin.gpkg"
+    code = ("import sys\nsys.modules['numba'] = None  # import numba raises ImportError\n"
+            "from core.__main__ import main\nsys.exit(main(sys.argv[1:]))")
+    done = subprocess.run([sys.executable, "-c", code, str(data.DEM_DIR / file), str(out), "--tolerances",
+                           "80,40,20,10", "-q", *options], cwd=REPO, capture_output=True, text=True, timeout=600,
+                          env={**os.environ, "AHT_NUMBA": "1", "GDAL_PAM_ENABLED": "NO"})
+    assert done.returncode == 0, done.stderr
+    assert "engine: numpy (numba not installed: apt install python3-numba" in done.stderr
+    assert content_digest(out) == GOLDEN["helens_cell12"]
+
+
+def test_the_kernels_are_warmed_in_the_background_once(kernels, tmp_path, monkeypatch):
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "cache"))
+    process = compiled.warm_in_background(sys.executable)
+    assert process is not None and process.wait(timeout=600) == 0
+    cached = [name for _, _, names in os.walk(tmp_path / "cache") for name in names]
+    assert any(name.startswith("kernels.measure_small") for name in cached), cached
+    assert compiled.warm_in_background(sys.executable) is None  # nothing left to do
+    monkeypatch.setenv("AHT_NUMBA", "0")
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "other"))
+    assert compiled.warm_in_background(sys.executable) is None

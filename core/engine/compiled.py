@@ -12,12 +12,13 @@ AHT_NUMBA is "1": loading numba and the cached kernels (~0.6 s), let alone compi
 
 Compiled code is cached (numba's cache=True) in NUMBA_CACHE_DIR when set, else in the folder
 given to set_cache_folder (the plugin gives its QGIS profile's; in $AHT_NUMBA_CACHE_DIR), else
-in the user's cache ($XDG_CACHE_HOME or ~/.cache)/aht/numba. Where no such folder is writable
-the kernels are compiled in every process without a cache: slower to start, never the numpy
-path for that.
+in the user's cache ($XDG_CACHE_HOME or ~/.cache)/aht/numba. Where no such folder is writable,
+or numba fails with it, the kernels are compiled in every process without a cache: slower to
+start, never the numpy path for that.
 """
 import contextlib
 import os
+import sys
 import tempfile
 
 # set_cache_folder's folder, in the environment so that spawned worker processes inherit it.
@@ -128,11 +129,20 @@ def _load():
     global _caching
     _caching = cache_folder()
     try:
-        module = _define(numba)
-        _warm_up(module)
+        try:
+            module = _define(numba)
+            _warm_up(module)
+        except Exception:
+            if _caching is None:
+                raise
+            # A cache numba refuses or cannot read: compile without it rather than fall back to numpy.
+            _caching = None
+            sys.modules.pop(f"{__package__}.kernels", None)
+            module = _define(numba)
+            _warm_up(module)
     except Exception as e:  # a numba or LLVM that cannot compile here: numpy gives the same output
         return None, f"engine: numpy (numba {numba.__version__} failed: {type(e).__name__}: {e})"
-    where = f"cached in {_caching}" if _caching else "no writable cache folder: compiled in each run"
+    where = f"cached in {_caching}" if _caching else "no usable cache folder: compiled in each run"
     return module, f"engine: numba {numba.__version__} kernels ({where})"
 
 

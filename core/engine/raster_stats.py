@@ -34,7 +34,7 @@ _CHUNK_POSTS = 1 << 16
 _LARGE_POSTS = 1 << 12
 _TILE = 8
 # Posts per call of the compiled kernel: its only temporaries are one triangle's, so the batch
-# is bounded only to check for a cancel now and then (~10 ms of work).
+# is bounded only to check for a cancel now and then (0.05-0.1 s of work).
 _KERNEL_POSTS = 1 << 20
 _CHOSEN = object()
 
@@ -159,11 +159,10 @@ def triangle_stats(grid, R, C, Z, exact_edge, own_edge, is_cancelled=None, full=
                                np.ascontiguousarray(own_edge, bool), grid.valid, grid.cols, grid.dx, grid.dy,
                                grid.near, ints, floats, corner, valid_vertices, counts)
     large = np.zeros(m, bool) if full else counts > _LARGE_POSTS
-    small = _measure_small if kernels is None else _compiled_small(kernels, grid, R, C, ints, floats, corner,
-                                                                   valid_vertices, counts, out)
-    for index, measure, size, chunk in ((np.flatnonzero(~large), small, counts,
-                                         _CHUNK_POSTS if kernels is None else _KERNEL_POSTS),
-                                        (np.flatnonzero(large), _measure_large, counts // 4, _CHUNK_POSTS)):
+    # measure None: the compiled kernel, which writes into `out` itself.
+    small = (_measure_small, _CHUNK_POSTS) if kernels is None else (None, _KERNEL_POSTS)
+    for index, size, (measure, chunk) in ((np.flatnonzero(~large), counts, small),
+                                          (np.flatnonzero(large), counts // 4, (_measure_large, _CHUNK_POSTS))):
         ends = np.cumsum(size[index])
         lo = 0
         while lo < len(index):
@@ -172,9 +171,10 @@ def triangle_stats(grid, R, C, Z, exact_edge, own_edge, is_cancelled=None, full=
             base = ends[lo - 1] if lo else 0
             hi = max(int(np.searchsorted(ends, base + chunk, side="right")), lo + 1)
             part = index[lo:hi]
-            if measure is not _measure_small and measure is not _measure_large:
-                measure(part)  # the compiled kernel writes into `out` itself
-                lo = hi
+            lo = hi
+            if measure is None:
+                kernels.measure_small(part, R, C, ints, floats, corner, valid_vertices, counts, grid.z, grid.valid,
+                                      grid.cols, grid.dx, grid.dy, *out)
                 continue
             if part[-1] - part[0] == len(part) - 1:
                 part = slice(int(part[0]), int(part[-1]) + 1)  # a view, not a copy
@@ -182,7 +182,6 @@ def triangle_stats(grid, R, C, Z, exact_edge, own_edge, is_cancelled=None, full=
                          valid_vertices=valid_vertices[part])
             for o_, new in zip(out, measure(grid, batch)):
                 o_[part] = new
-            lo = hi
     return out
 
 
@@ -227,16 +226,6 @@ def _setup(grid, R, C, Z, exact_edge, own_edge):
     boundary = sum(np.gcd(np.abs(dr[k]), np.abs(dc[k])).astype(np.int64) for k in range(3))
     counts = (twice_area + boundary) // 2 + 1  # posts per closed triangle, by Pick's theorem
     return ints, floats, corner, valid_vertices, counts
-
-
-def _compiled_small(kernels, grid, R, C, ints, floats, corner, valid_vertices, counts, out):
-    """_measure_small by the compiled kernel: a function of the triangles' indices writing into `out`."""
-    corner = np.ascontiguousarray(corner)
-
-    def measure(index):
-        kernels.measure_small(index, R, C, ints, floats, corner, valid_vertices, counts, grid.z, grid.valid,
-                              grid.cols, grid.dx, grid.dy, *out)
-    return measure
 
 
 def _per_post(tri, t):

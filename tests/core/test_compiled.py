@@ -168,7 +168,21 @@ def test_without_a_writable_cache_the_kernels_are_compiled_all_the_same(kernels)
     # /dev/null is not a folder, not even for root.
     said = chosen({"NUMBA_CACHE_DIR": "/dev/null/aht"}, "print(compiled.describe(), compiled.kernels() is None)")
     assert said.startswith("engine: numba ") and said.endswith(
-        " kernels (no writable cache folder: compiled in each run) False"), said
+        " kernels (no usable cache folder: compiled in each run) False"), said
+
+
+def test_a_cache_that_fails_compiles_without_it_rather_than_run_numpy(kernels, tmp_path):
+    code = ("real, calls = compiled._warm_up, []\n"
+            "def failing_once(module):\n"
+            "    calls.append(compiled.caching())\n"
+            "    if len(calls) == 1:\n"
+            "        raise OSError('a cache numba cannot read')\n"
+            "    real(module)\n"
+            "compiled._warm_up = failing_once\n"
+            "print(compiled.describe(), compiled.kernels() is None, calls)")
+    said = chosen({"NUMBA_CACHE_DIR": str(tmp_path)}, code)
+    assert said.startswith("engine: numba ") and said.endswith(
+        " kernels (no usable cache folder: compiled in each run) False [True, False]"), said
 
 
 def test_the_cache_folder_is_numba_cache_dir_or_the_given_one_or_the_user_cache(tmp_path, monkeypatch):

@@ -5,7 +5,7 @@ import os
 from qgis.core import QgsApplication
 
 from .core.engine import compiled
-from .core.parallel.pool import python_executable
+from .core.pipeline import warm_engine_in_background
 from .provider import AhtProvider
 
 
@@ -26,7 +26,7 @@ class AhtPlugin:
         # QGIS desktop only (qgis_process calls initProcessing alone): numba's kernels, if numba is
         # there and they are not cached yet, are compiled in the background for the first large run.
         try:
-            compiled.warm_in_background(python_executable())
+            warm_engine_in_background()
         except Exception:  # no Python found, no process started: the first large run compiles them
             pass
 

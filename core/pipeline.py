@@ -8,6 +8,7 @@ run() and only translate their arguments and their feedback.
 import contextlib
 import functools
 import os
+import subprocess
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,7 +20,7 @@ from .errors import InputError, OutputError
 from .geopackage import write_geopackage
 from .geopackage.writer import PART_ROWS
 from .options import Options, automatic_tolerances, is_automatic, parse_tolerances
-from .parallel.pool import check_workers, pool_size, run_tasks, shared_pool
+from .parallel.pool import check_workers, pool_size, python_executable, run_tasks, shared_pool
 from .safe_output import RunDirectory, check_output_path
 from .tiling.merge import TileScan
 from .tiling.tiles import check_tile_size, plan_tiles, roughness, run_tile
@@ -109,6 +110,24 @@ def run(dem, output, tolerances, options=None, *, band=1, tile_size=0, workers=1
         on_warning(warning)
     progress(1.0)
     return made
+
+
+def warm_engine_in_background(python=None):
+    """Compile numba's kernels (engine/compiled.py) into their cache in a process of its own (the
+    interpreter `python`, by default the one worker processes run), at low priority, where they
+    are not cached yet: the plugin calls it as QGIS desktop starts, so that the first large run
+    finds them compiled (that takes ~7 s, once per numba and aht version). Returns the process,
+    or None where there is nothing to do."""
+    if not compiled.cold():
+        return None
+    # The folder holding the top package: the plugins folder (aht.core.engine) or a clone (core.engine).
+    root = os.path.abspath(compiled.__file__)
+    for _ in compiled.__package__.split("."):
+        root = os.path.dirname(root)
+    code = f"import os\nos.nice(10)\nfrom {compiled.__package__} import compiled\ncompiled.describe()"
+    return subprocess.Popen([python or python_executable(), "-c", code], cwd=os.path.dirname(root),
+                            env={**os.environ, "AHT_NUMBA": "1"}, stdin=subprocess.DEVNULL,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
 
 
 def _listed(tolerances):

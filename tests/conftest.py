@@ -1,13 +1,14 @@
 # SPDX-License-Identifier: GPL-2.0-or-later
 """Hypothesis profiles: "ci" (the default: fixed seed, a few hundred examples, a couple of minutes)
-and "long" (`make test-long`: thousands); the engine's path."""
+and "long" (`make test-long`: thousands); numba's cache."""
 import os
 
 from hypothesis import HealthCheck, settings
 
-# The engine's compiled kernels (where numba is installed) on every DEM, even the small ones a run
-# leaves to numpy (core/engine/compiled.py); `make test` runs the engine's tests again with AHT_NUMBA=0.
-os.environ.setdefault("AHT_NUMBA", "1")
+# numba's compiled kernels (core/engine/compiled.py) in one cache for every test and every process
+# they start (qgis_process in throwaway profiles too): compiled once, not once per profile.
+os.environ.setdefault("NUMBA_CACHE_DIR", os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                                                      "build", "numba-cache"))
 
 settings.register_profile("ci", max_examples=300, derandomize=True, deadline=None, print_blob=True,
                           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])

@@ -49,28 +49,15 @@ def cache_folder():
     return folder
 
 
-def warm_in_background(python):
-    """Compile the kernels into the cache in a process of its own (the interpreter `python`), at low
-    priority, where numba is installed and the cache holds none of them yet: the plugin calls it as
-    QGIS starts, so that the first large run finds them compiled (that takes ~7 s, once per numba
-    and aht version). Returns the process, or None where there is nothing to do."""
+def cold():
+    """Whether the kernels would be compiled: numba is installed, AHT_NUMBA is not "0", and a
+    writable cache folder holds none of them yet (pipeline.warm_engine_in_background)."""
     import importlib.util
-    import subprocess
     if os.environ.get("AHT_NUMBA", "").strip() == "0" or importlib.util.find_spec("numba") is None:
-        return None
+        return False
     folder = cache_folder()
-    if folder is None or any(name.startswith("kernels.measure_small") for _, _, names in os.walk(folder)
-                             for name in names):
-        return None
-    # The folder holding the top package: the plugins folder (aht.core.engine) or a clone (core.engine).
-    root = os.path.abspath(__file__)
-    for _ in __package__.split("."):
-        root = os.path.dirname(root)
-    root = os.path.dirname(root)
-    code = f"import os\nos.nice(10)\nfrom {__package__} import compiled\ncompiled.describe()"
-    return subprocess.Popen([python, "-c", code], cwd=root, env={**os.environ, "AHT_NUMBA": "1"},
-                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
+    return folder is not None and not any(name.startswith("kernels.measure_small")
+                                          for _, _, names in os.walk(folder) for name in names)
 
 
 def caching():

@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: GPL-2.0-or-later
-"""Small hierarchies and DEMs for the core's tests."""
+"""Small hierarchies and DEMs for the core's tests, and the engine's path they run."""
+import os
 import types
 
 import numpy as np
@@ -10,6 +11,9 @@ from core import Dem, Hierarchy, Level
 import data
 
 DEM_DIR = str(data.DEM_DIR)
+# The engine's compiled kernels (where numba is installed) on every DEM, even the small ones a run
+# leaves to numpy (core/engine/compiled.py); `make test` runs the engine's tests again with AHT_NUMBA=0.
+os.environ.setdefault("AHT_NUMBA", "1")
 
 
 def wgs84_dem(z, step=3 / 3600, west=-72.0, north=45.0, crs=True):

@@ -12,6 +12,7 @@ from hypothesis import assume, given, settings, strategies as st
 
 from core import InputError, build_hierarchy, run
 from core.engine import compiled
+from core.pipeline import warm_engine_in_background
 from core.engine.raster_stats import Grid, _setup, triangle_stats
 
 import data
@@ -233,11 +234,11 @@ def test_a_run_without_numba_writes_the_golden_file(tmp_path):
 
 def test_the_kernels_are_warmed_in_the_background_once(kernels, tmp_path, monkeypatch):
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "cache"))
-    process = compiled.warm_in_background(sys.executable)
+    process = warm_engine_in_background(sys.executable)
     assert process is not None and process.wait(timeout=600) == 0
     cached = [name for _, _, names in os.walk(tmp_path / "cache") for name in names]
     assert any(name.startswith("kernels.measure_small") for name in cached), cached
-    assert compiled.warm_in_background(sys.executable) is None  # nothing left to do
+    assert warm_engine_in_background(sys.executable) is None  # nothing left to do
     monkeypatch.setenv("AHT_NUMBA", "0")
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "other"))
-    assert compiled.warm_in_background(sys.executable) is None
+    assert warm_engine_in_background(sys.executable) is None

@@ -13,7 +13,7 @@ DEMO_TOLERANCES := 80,40,20,10
 
 DEB_PACKAGES := qgis python3-qgis qgis-providers python3-gdal gdal-bin python3-numpy python3-shapely python3-dask python3-distributed \
 	python3-pyproj python3-fiona python3-pytest python3-hypothesis python3-matplotlib python3-venv python3-flake8 python3-pep8-naming \
-	python3-markdown python3-numba xvfb xauth
+	python3-markdown python3-numba python3-pip xvfb xauth chromium
 SUDO := $(if $(filter 0,$(shell id -u)),,sudo)
 
 # Headless QGIS: no display, a throwaway profile so runs never touch the user's settings, and no

@@ -253,7 +253,9 @@ def _terrain(args):
     tiles = sum(figures["tiles"])
     per_zoom = zip(figures["zooms"], figures["tiles"])
     rate = f"{tiles / max(seconds, 1e-9):.1f} tiles/s, {args.workers} worker{'s' if args.workers != 1 else ''}"
-    return lines + [f"zoom {z} (level {k}): {n} tiles" for z, (k, n) in enumerate(per_zoom)] + [
+    empty = f" ({len(figures['empty'])} of them empty: CesiumJS asks for both roots)" if figures["empty"] else ""
+    return lines + [f"zoom {z} (level {k}): {n} tiles" + (empty if z == 0 else "")
+                    for z, (k, n) in enumerate(per_zoom)] + [
         f"{tiles} tiles, {figures['vertices']} vertices, {figures['triangles']} triangles in {seconds:.2f} s ({rate})",
         f"wrote {args.outdir}"]
 

@@ -18,6 +18,11 @@ is applied. Each tile depends on nothing but the hierarchy, so tiles are made in
 process, with the same bytes (gzip with no time stamp). The caller reads the GeoPackage once and gives
 each block of tiles its piece of the level (Piece): the workers read no file. The zooms are made finest
 first, so that each tile's metadata names the children that were written.
+
+Both root tiles are always written: given `metadataAvailability` (without which it cannot read the
+metadata extension), CesiumJS takes both zoom-0 tiles as available whatever `available` says, and asks
+for them; a root without data is written empty (no vertices, no triangles), which it decodes as such
+(tests/core/test_viewer.py). It is the one tile without data that is written.
 """
 import gzip
 import json
@@ -438,6 +443,19 @@ def encode_tile(rect, lon, lat, z, normals, triangles, metadata):
     return bytes(out)
 
 
+def empty_tile(rect):
+    """The quantized-mesh-1.0 bytes (not gzipped) of a tile with no vertices: a root tile without data.
+    Its bounding sphere is the point on the ellipsoid at the tile's centre, radius 0, and so is its
+    horizon point (in the ellipsoid's scaled space)."""
+    w, s, e, n = rect
+    centre = ecef(np.array([(w + e) / 2]), np.array([(s + n) / 2]), np.zeros(1))[0]
+    horizon = centre / np.array([WGS84_A, WGS84_A, WGS84_B])
+    text = json.dumps({"available": []}, separators=(",", ":"), sort_keys=True).encode("utf-8")
+    return (struct.pack("<3d2f4d3d", *centre, 0.0, 0.0, *centre, 0.0, *horizon)
+            + struct.pack("<I", 0) + struct.pack("<I", 0) + struct.pack("<4I", 0, 0, 0, 0)
+            + struct.pack("<BI", _OCT_NORMALS, 0) + struct.pack("<BII", _METADATA, 4 + len(text), len(text)) + text)
+
+
 def ranges(tiles):
     """[{startX, startY, endX, endY}] covering exactly the set of (x, y): runs of x in each row,
     rows with the same runs one after another merged."""
@@ -526,7 +544,8 @@ def layer_json(name, zooms, written, bounds):
 
 def write_terrain(hierarchy_path, outdir, workers=1, progress=None, is_cancelled=None, log=None):
     """Write the pyramid of the hierarchy GeoPackage at `hierarchy_path` into the new (or empty)
-    folder `outdir`. Returns a dict of figures: zooms (level per zoom), tiles per zoom, vertices, triangles."""
+    folder `outdir`. Returns a dict of figures: zooms (level per zoom), tiles per zoom (the empty roots
+    among them), vertices, triangles, empty (the empty root tiles written)."""
     log = log or (lambda message: None)
     progress = progress or (lambda fraction: None)
     workers = check_workers(workers)
@@ -544,18 +563,21 @@ def write_terrain(hierarchy_path, outdir, workers=1, progress=None, is_cancelled
     bounds = (g.lo_lon.min(), g.lo_lat.min(), g.hi_lon.max(), g.hi_lat.max())
     part = tempfile.mkdtemp(prefix=".aht-terrain-", dir=os.path.dirname(outdir))
     written, done = [], [0]
-    figures = {"zooms": zooms, "tiles": [0] * len(zooms), "vertices": 0, "triangles": 0}
+    figures = {"zooms": zooms, "tiles": [0] * len(zooms), "vertices": 0, "triangles": 0, "empty": []}
+
+    def write(zoom, x, y, data, vertices, triangles):
+        folder = os.path.join(part, str(zoom), str(x))
+        os.makedirs(folder, exist_ok=True)
+        with open(os.path.join(folder, f"{y}.terrain"), "xb") as f:
+            f.write(data)
+        written.append((zoom, x, y))
+        figures["tiles"][zoom] += 1
+        figures["vertices"] += vertices
+        figures["triangles"] += triangles
 
     def on_result(result):
-        for zoom, x, y, data, vertices, triangles in result:
-            folder = os.path.join(part, str(zoom), str(x))
-            os.makedirs(folder, exist_ok=True)
-            with open(os.path.join(folder, f"{y}.terrain"), "xb") as f:
-                f.write(data)
-            written.append((zoom, x, y))
-            figures["tiles"][zoom] += 1
-            figures["vertices"] += vertices
-            figures["triangles"] += triangles
+        for tile in result:
+            write(*tile)
         done[0] += 1
         progress(done[0] / max(1, len(blocks)))
 
@@ -574,6 +596,10 @@ def write_terrain(hierarchy_path, outdir, workers=1, progress=None, is_cancelled
             for zoom in reversed(range(len(zooms))):
                 run_tasks(make_block, list(zoom_tasks(zoom)), workers=workers, is_cancelled=is_cancelled,
                           on_result=on_result)
+        # CesiumJS asks for both roots (see above): one without data is written empty.
+        for x in [x for x in (0, 1) if (0, x, 0) not in written]:
+            figures["empty"].append((0, x, 0))
+            write(0, x, 0, gzip.compress(empty_tile(tile_rectangle(0, x, 0)), compresslevel=6, mtime=0), 0, 0)
         name = os.path.splitext(os.path.basename(hierarchy_path))[0]
         with open(os.path.join(part, "layer.json"), "x", encoding="utf-8") as f:
             json.dump(layer_json(name, zooms, written, bounds), f, indent=1, sort_keys=True)

@@ -97,6 +97,16 @@ def tiles_on_disk(out):
     return {(int(p.parts[-3]), int(p.parts[-2]), int(p.stem)) for p in Path(out).glob("*/*/*.terrain")}
 
 
+def vertex_count(out, tile):
+    z, x, y = tile
+    return struct.unpack_from("<I", gzip.decompress((Path(out) / str(z) / str(x) / f"{y}.terrain").read_bytes()), 88)[0]
+
+
+def tiles_with_data(out):
+    """The tiles on disk but the empty roots (checked on their own)."""
+    return {tile for tile in tiles_on_disk(out) if vertex_count(out, tile)}
+
+
 def expand(ranges):
     return {(x, y) for r in ranges
             for x in range(r["startX"], r["endX"] + 1) for y in range(r["startY"], r["endY"] + 1)}
@@ -116,7 +126,7 @@ def decode(qmt, out, tile):
 @pytest.fixture(scope="module")
 def decoded(qmt, pyramid):
     out, _ = pyramid
-    return {tile: decode(qmt, out, tile) for tile in sorted(tiles_on_disk(out))}
+    return {tile: decode(qmt, out, tile) for tile in sorted(tiles_with_data(out))}
 
 
 def test_level_zero_error_is_cesiums_and_zooms_take_the_coarsest_level_that_fits():
@@ -149,7 +159,7 @@ def test_layer_json_names_exactly_the_files_written(pyramid):
     for z, ranges in enumerate(layer["available"]):
         assert expand(ranges) == {(x, y) for (zz, x, y) in on_disk if zz == z}
     assert figures["tiles"] == [sum(1 for t in on_disk if t[0] == z) for z in range(13)]
-    assert figures["tiles"][0] == 1 and figures["tiles"][12] == 25
+    assert figures["tiles"][0] == 2 and figures["tiles"][12] == 25  # the east root is empty (below)
     # A client walks down from the roots: every tile's parent is there (the levels are nested).
     assert all((z - 1, x // 2, y // 2) in on_disk for (z, x, y) in on_disk if z > 0)
 
@@ -194,6 +204,22 @@ def test_every_tile_decodes_within_its_bounds_with_its_edge_lists_and_metadata(p
         assert expand(metadata["available"][0] if metadata["available"] else []) == children
         assert len(metadata["available"]) == (1 if children else 0)
     assert total == 2 * 683 and flipped <= 0.01 * total
+
+
+def test_a_root_without_data_is_written_empty(pyramid):
+    """CesiumJS asks for both roots once layer.json has metadataAvailability (tests/core/test_viewer.py sees
+    it decode this one): the east root, with no data here, is a tile of no vertices and no triangles, its
+    bounding sphere and horizon point on the ellipsoid at its centre, listed in layer.json (above)."""
+    out, figures = pyramid
+    assert figures["empty"] == [(0, 1, 0)] and (0, 1, 0) not in tiles_with_data(out)
+    data = gzip.decompress((Path(out) / "0" / "1" / "0.terrain").read_bytes())
+    header = struct.unpack_from("<3d2f4d3d", data, 0)
+    assert header == pytest.approx((0, terrain.WGS84_A, 0, 0, 0, 0, terrain.WGS84_A, 0, 0, 0, 1, 0), abs=1e-6)
+    assert struct.unpack_from("<6I", data, 88) == (0, 0, 0, 0, 0, 0)  # vertices, triangles, 4 edge lists
+    head, extensions = split(data)
+    assert len(head) == 88 + 24 + 5 and extensions[1] == b""
+    assert json.loads(extensions[4][4:].decode("utf-8")) == {"available": []}
+    assert json.loads((out / "layer.json").read_text())["metadataAvailability"] == 1
 
 
 def shared_edges(decoded):
@@ -280,7 +306,7 @@ def test_one_and_two_workers_write_the_same_bytes(hierarchy, pyramid, tmp_path):
     terrain.write_terrain(hierarchy, two, workers=2)
     files = sorted(p.relative_to(out) for p in out.rglob("*") if p.is_file())
     assert files == sorted(p.relative_to(two) for p in two.rglob("*") if p.is_file())
-    assert len(files) == 53
+    assert len(files) == 54  # 53 tiles (the empty east root among them) and layer.json
     for name in files:
         assert (out / name).read_bytes() == (two / name).read_bytes(), name
 
@@ -350,8 +376,9 @@ def test_the_command_line(hierarchy, tmp_path):
     done = subprocess.run([sys.executable, "-m", "core", "terrain", str(hierarchy), str(out), "--workers", "2"],
                           cwd=ROOT, capture_output=True, text=True, check=True)
     assert "vertical datum" in done.stdout and "zoom 12 (level 4): 25 tiles" in done.stdout
-    assert "52 tiles" in done.stdout and f"wrote {out}" in done.stdout
-    assert len(tiles_on_disk(out)) == 52
+    assert "53 tiles" in done.stdout and f"wrote {out}" in done.stdout
+    assert "zoom 0 (level 1): 2 tiles (1 of them empty: CesiumJS asks for both roots)" in done.stdout
+    assert len(tiles_on_disk(out)) == 53
 
 
 def write_dem(path, z, geotransform, wkt, nodata=-32768):
@@ -390,7 +417,7 @@ def test_nodata_gets_no_triangles_and_tiles_without_any_are_not_written(qmt, pyr
     for z_, ranges in enumerate(layer["available"]):
         assert expand(ranges) == {(x, y) for (zz, x, y) in on_disk if zz == z_}
     stored = open_hierarchy(gpkg)
-    decoded = {tile: decode(qmt, out, tile) for tile in sorted(on_disk)}
+    decoded = {tile: decode(qmt, out, tile) for tile in sorted(tiles_with_data(out))}
     for (zoom, x, y), (t, lon, lat, h, _) in decoded.items():
         level = stored.hierarchy.levels[figures["zooms"][zoom] - 1]
         reach = stored.point_x[level.triangles].max()
@@ -409,7 +436,7 @@ def test_a_projected_hierarchy_is_transformed_to_degrees_with_seamless_tiles(qmt
     figures = terrain.write_terrain(gpkg, out, workers=2)
     on_disk = tiles_on_disk(out)
     assert figures["zooms"] == [1] * 10 + [2, 3, 4] and len(on_disk) == sum(figures["tiles"]) > 40
-    decoded = {tile: decode(qmt, out, tile) for tile in sorted(on_disk)}
+    decoded = {tile: decode(qmt, out, tile) for tile in sorted(tiles_with_data(out))}
     stored = open_hierarchy(gpkg)
     import pyproj
 

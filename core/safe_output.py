@@ -508,19 +508,18 @@ def _discard(fd, path, identity):
             marker = os.read(handle, 4096)
         finally:
             os.close(handle)
-    for _ in range(3):  # a killed run's workers may still add a file for a moment
+    # A killed run's workers may still add a file for a moment: empty it and remove it, again until
+    # it is gone (bounded), the marker last each time.
+    for _ in range(200):
         try:
             others = [name for name in os.listdir(fd if fd is not None else path) if name != MARKER]
         except OSError:
             return False
-        if not others:
-            break
         for name in others:
             with contextlib.suppress(OSError):
                 os.unlink(at(name)[0], dir_fd=at(name)[1])
-    with contextlib.suppress(OSError):
-        os.unlink(at(MARKER)[0], dir_fd=at(MARKER)[1])
-    for _ in range(5):
+        with contextlib.suppress(OSError):
+            os.unlink(at(MARKER)[0], dir_fd=at(MARKER)[1])
         for candidate in (path, _moved_to(fd)):
             with contextlib.suppress(OSError):
                 info = os.lstat(candidate) if candidate else None

@@ -68,7 +68,9 @@ def parser():
     parser.add_argument("output", help="the GeoPackage to write (.gpkg); an existing file is replaced")
     parser.add_argument("--tolerances", required=True,
                         help="decreasing heights, one per level, coarsest first, e.g. 80,40,20,10; or auto: a "
-                             "halving series from the DEM's relief down to its heights' precision")
+                             "halving series from the DEM's relief down to its heights' precision; or "
+                             "auto-terrain: the same from the geometric errors of Cesium terrain zooms, one level "
+                             "per zoom (python3 -m core terrain)")
     parser.add_argument("--band", type=int, default=1, help="raster band (default 1)")
     add_option_flags(parser)
     parser.add_argument("--paper", action="store_true",

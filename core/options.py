@@ -54,22 +54,32 @@ def parse_tolerances(text):
     return tuple(values)
 
 
-AUTOMATIC = "auto"
+AUTOMATIC, AUTOMATIC_TERRAIN = "auto", "auto-terrain"
 # The automatic series: at most this many levels, from relief / 8 down to twice the heights' step.
 AUTO_LEVELS, AUTO_COARSEST, AUTO_FINEST = 8, 1 / 8, 2.0
+# The geometric error CesiumJS gives a terrain tile of zoom 0, halved at each zoom: its
+# ellipsoid.maximumRadius * 2 pi * 0.25 / (65 * 2), for a 65-post heightmap and two root tiles.
+TERRAIN_ZOOM_0_ERROR = 6378137.0 * 2.0 * math.pi * 0.25 / (65 * 2)
 
 
 def is_automatic(tolerances):
-    return isinstance(tolerances, str) and tolerances.strip().lower() == AUTOMATIC
+    """Whether `tolerances` asks for a series chosen from the DEM: auto or auto-terrain."""
+    return isinstance(tolerances, str) and tolerances.strip().lower() in (AUTOMATIC, AUTOMATIC_TERRAIN)
 
 
-def automatic_tolerances(relief, step):
-    """Tolerances for a DEM of `relief` (its height range) with heights written in steps of `step`:
-    powers of two halving from the largest at most relief / 8 (level 1 then splits its start
-    everywhere but on plains), down to no less than twice the step (the data's own precision),
-    AUTO_LEVELS at most."""
+def automatic_tolerances(relief, step, tolerances=AUTOMATIC):
+    """Tolerances for a DEM of `relief` (its height range) with heights written in steps of `step`,
+    halving from the largest at most relief / 8 (level 1 then splits its start everywhere but on
+    plains), down to no less than twice the step (the data's own precision), AUTO_LEVELS at most.
+    auto: powers of two; auto-terrain: the geometric errors of terrain zooms (TERRAIN_ZOOM_0_ERROR /
+    2**zoom), so that each zoom of a terrain export gets a level of its own."""
     finest = AUTO_FINEST * step
-    first = 2.0 ** math.floor(math.log2(max(relief * AUTO_COARSEST, finest)))
+    largest = max(relief * AUTO_COARSEST, finest)
+    if tolerances.strip().lower() == AUTOMATIC_TERRAIN:
+        first = TERRAIN_ZOOM_0_ERROR / 2.0 ** max(0, math.ceil(math.log2(TERRAIN_ZOOM_0_ERROR / largest)))
+    else:
+        first = 2.0 ** math.floor(math.log2(largest))
+    # Halving by powers of two is exact: zoom z + k's error to the last bit.
     series = [first / 2 ** k for k in range(AUTO_LEVELS) if first / 2 ** k >= finest]
     return tuple(series) or (first,)
 

@@ -19,7 +19,7 @@ from .engine.inputs import BYTES_PER_POST, available_memory
 from .errors import InputError, OutputError
 from .geopackage import write_geopackage
 from .geopackage.writer import PART_ROWS
-from .options import Options, automatic_tolerances, is_automatic, parse_tolerances
+from .options import AUTOMATIC_TERRAIN, Options, automatic_tolerances, is_automatic, parse_tolerances
 from .parallel.pool import check_workers, pool_size, python_executable, run_tasks, shared_pool
 from .safe_output import RunDirectory, check_output_path
 from .tiling.merge import TileScan
@@ -92,9 +92,12 @@ def run(dem, output, tolerances, options=None, *, band=1, tile_size=0, workers=1
     if automatic:
         read_dem(dem, band, header_only=True)  # the file's own problems first, said as for any run
         heights = relief(dem, band)
-        tolerances = automatic_tolerances(heights.height, heights.step)
+        kind = tolerances.strip().lower()
+        tolerances = automatic_tolerances(heights.height, heights.step, kind)
         options.caps(len(tolerances))
-        read = (f"Automatic tolerances from the DEM's relief ({heights.height:g} m, heights in steps of "
+        which = "terrain tolerances (the geometric errors of terrain zooms)" if kind == AUTOMATIC_TERRAIN else \
+            "tolerances"
+        read = (f"Automatic {which} from the DEM's relief ({heights.height:g} m, heights in steps of "
                 f"{heights.step:g} m): {_listed(tolerances)}")
     else:
         read = f"Tolerances read as {_listed(tolerances)}"

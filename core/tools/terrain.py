@@ -35,14 +35,14 @@ import tempfile
 import numpy as np
 
 from ..errors import Cancelled, InputError
+from ..options import TERRAIN_ZOOM_0_ERROR
 from ..parallel.pool import check_workers, run_tasks, shared_pool
 from .stored import open_hierarchy
 
 WGS84_A = 6378137.0
 WGS84_B = 6356752.314245179
 _E2 = 1.0 - (WGS84_B / WGS84_A) ** 2
-# CesiumJS: ellipsoid.maximumRadius * 2 pi * 0.25 / (65 * 2): a 65-post heightmap, two root tiles.
-LEVEL_ZERO_ERROR = WGS84_A * 2.0 * math.pi * 0.25 / (65 * 2)
+LEVEL_ZERO_ERROR = TERRAIN_ZOOM_0_ERROR  # CesiumJS's, for a 65-post heightmap and two root tiles
 MAX_ZOOM = 24  # a tolerance of about 5 mm; finer is a typo
 QUANTUM = 32767  # u, v and height are quantised to 0 .. 32767
 BLOCK = 8  # tiles a side per task: a worker's unit of work

@@ -10,6 +10,7 @@ import pytest
 from core import read_geopackage, run
 from core.dem import relief
 from core.options import automatic_tolerances
+from core.tools.terrain import level_bound, zoom_error, zoom_levels
 import data
 
 REPO = Path(__file__).resolve().parents[2]
@@ -27,6 +28,28 @@ FLAT_DEM = data.DEM_DIR / "pysheds_dem.tif"
 ])
 def test_automatic_tolerances_halve_from_the_relief_down_to_the_precision(height, step, series):
     assert automatic_tolerances(height, step) == series
+
+
+@pytest.mark.parametrize("height, step, zooms", [
+    (1793, 1, range(9, 16)),   # N44W072: 150.5 m (at most 1793 / 8) down to 2.35 m (at least 2)
+    (90, 1, range(13, 16)),
+    (1e9, 1, range(0, 8)),     # from zoom 0, 8 levels at most
+    (0, 1, range(16, 17)),     # a lake: one level, the first zoom within twice the step
+])
+def test_automatic_terrain_tolerances_are_the_zooms_geometric_errors(height, step, zooms):
+    assert automatic_tolerances(height, step, "auto-terrain") == tuple(zoom_error(z) for z in zooms)
+
+
+def test_auto_terrain_gives_each_terrain_zoom_a_level_of_its_own(tmp_path):
+    said = []
+    made = run(SAMPLE_DEM, tmp_path / "terrain.gpkg", " Auto-Terrain ", on_info=said.append)
+    assert said[0].startswith("Automatic terrain tolerances (the geometric errors of terrain zooms) from the "
+                              "DEM's relief (1588 m, heights in steps of 1 m): 150.522, 75.2611, "), said[0]
+    levels = made.hierarchy.levels
+    chosen = zoom_levels([level_bound(level) for level in levels])
+    first = chosen.index(2) - 1  # the zoom of level 1's own error; coarser zooms take level 1 too
+    assert zoom_error(first) == levels[0].tolerance
+    assert chosen == [1] * first + list(range(1, len(levels) + 1))
 
 
 def test_relief_is_read_from_a_sample_of_valid_posts():

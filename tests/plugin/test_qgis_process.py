@@ -146,6 +146,20 @@ def test_a_missing_dem_is_refused(run_algorithm, tmp_path):
     assert done.returncode != 0 and "INPUT" in said and "Traceback" not in said, said
 
 
+@pytest.mark.parametrize("given, said", [
+    (None, "Automatic tolerances from the DEM's relief (1588 m, heights in steps of 1 m): 128, 64, 32, 16, 8, 4, 2 m"),
+    ("auto-terrain", "Automatic terrain tolerances (the geometric errors of terrain zooms) from the DEM's relief "
+                     "(1588 m, heights in steps of 1 m): 150.522, 75.2611, 37.6305, 18.8153, 9.40763, 4.70382, "
+                     "2.35191 m"),
+], ids=["default-auto", "auto-terrain"])
+def test_automatic_tolerances_are_said_and_built(run_algorithm, tmp_path, given, said):
+    output = tmp_path / "tin.gpkg"
+    parameters = {"INPUT": SAMPLE_DEM, "OUTPUT": output, **({"TOLERANCES": given} if given else {})}
+    done, _ = run_algorithm(**parameters)
+    assert done.returncode == 0 and said in done.stdout, done.stdout + done.stderr
+    assert_written(output, 7)
+
+
 def load_invariants():
     path = REPO / "tests" / "invariants.py"
     if not path.is_file():

@@ -254,7 +254,7 @@ def _terrain(args):
     per_zoom = zip(figures["zooms"], figures["tiles"])
     rate = f"{tiles / max(seconds, 1e-9):.1f} tiles/s, {args.workers} worker{'s' if args.workers != 1 else ''}"
     empty = f" ({len(figures['empty'])} of them empty: CesiumJS asks for both roots)" if figures["empty"] else ""
-    return lines + [f"zoom {z} (level {k}): {n} tiles" + (empty if z == 0 else "")
+    return lines + [f"zoom {z} (level {k}): {n} tile{'s' if n != 1 else ''}" + (empty if z == 0 else "")
                     for z, (k, n) in enumerate(per_zoom)] + [
         f"{tiles} tiles, {figures['vertices']} vertices, {figures['triangles']} triangles in {seconds:.2f} s ({rate})",
         f"wrote {args.outdir}"]

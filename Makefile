@@ -21,7 +21,7 @@ SUDO := $(if $(filter 0,$(shell id -u)),,sudo)
 DEMO_PROFILE := $(abspath $(BUILD)/demo/profile)
 QGIS_ENV := QT_QPA_PLATFORM=offscreen QGIS_CUSTOM_CONFIG_PATH=$(DEMO_PROFILE) GDAL_PAM_ENABLED=NO
 
-.PHONY: deps lint test test-long demo package install bench clean
+.PHONY: deps lint test test-long demo demo-terrain package install bench clean
 
 deps:
 	@missing=""; \
@@ -83,6 +83,20 @@ demo: deps package
 		[print("  ".join(f"{v:>11.4g}" if isinstance(v, float) else f"{v:>11}" for v in row)) for row in cur]' \
 		$(BUILD)/demo/mount_washington_tin.gpkg
 	@echo "demo: open $(BUILD)/demo/mount_washington_tin.gpkg in QGIS to see the levels"
+
+# The sample DEM as Cesium terrain in the viewer: a hierarchy made for terrain, its tile pyramid, CesiumJS
+# (npm, cached in ~/.cache/aht; the install is serve.py's, the one the viewer's test uses), then the
+# viewer's server on 127.0.0.1, until Ctrl-C. No display is needed: it prints the address, and opens it
+# only where xdg-open and a display are. DEMO_TERRAIN and DEMO_PORT (0: any free port) may be set.
+DEMO_TERRAIN := $(BUILD)/demo-terrain
+DEMO_PORT := 8000
+demo-terrain: deps
+	rm -rf $(DEMO_TERRAIN)
+	mkdir -p $(DEMO_TERRAIN)
+	GDAL_PAM_ENABLED=NO $(PYTHON) -m core $(SAMPLE_DEM) $(DEMO_TERRAIN)/mount_washington_tin.gpkg \
+		--tolerances auto-terrain --quiet
+	$(PYTHON) -m core terrain $(DEMO_TERRAIN)/mount_washington_tin.gpkg $(DEMO_TERRAIN)/tiles --workers 0
+	$(PYTHON) docs/viewer/serve.py $(DEMO_TERRAIN)/tiles --port $(DEMO_PORT) --install-cesium --open
 
 install: package
 	rm -rf $(PLUGIN_DIR)

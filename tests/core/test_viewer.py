@@ -16,7 +16,6 @@ import select
 import shutil
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -35,37 +34,18 @@ sys.path.insert(0, str(ROOT / "docs" / "viewer"))
 import serve  # noqa: E402  (docs/viewer is not a package)
 
 sys.path.remove(str(ROOT / "docs" / "viewer"))
-OFFLINE = ("ENOTFOUND", "EAI_AGAIN", "ECONNREFUSED", "ECONNRESET", "ETIMEDOUT", "ENETUNREACH", "network request")
 WIDTH, HEIGHT = 1280, 720
 
 
 @pytest.fixture(scope="module")
 def cesium():
     """Build/Cesium of npm's cesium (serve.CESIUM_VERSION), installed into the user's cache the first time."""
-    build = Path(serve.default_cesium())
-    if (build / "Cesium.js").is_file():
-        return build
-    npm = shutil.which("npm")
-    assert npm, "npm is not installed (Node.js's; Debian: apt-get install npm): the viewer test needs CesiumJS"
-    target = build.parents[3]  # .../cesium-VERSION, holding node_modules
-    target.parent.mkdir(parents=True, exist_ok=True)
-    # Into a fresh folder renamed at the end, so that an interrupted install is never taken for one.
-    part = Path(tempfile.mkdtemp(prefix=".cesium-", dir=target.parent))
     try:
-        done = subprocess.run([npm, "install", "--prefix", str(part), "--no-save", "--no-audit", "--no-fund",
-                               "--loglevel=error", f"cesium@{serve.CESIUM_VERSION}"],
-                              capture_output=True, text=True, timeout=900)
-        if done.returncode:
-            if any(word in done.stderr for word in OFFLINE):
-                pytest.skip(f"the npm registry is unreachable, so cesium@{serve.CESIUM_VERSION} cannot be "
-                            f"installed: {done.stderr.strip()[-300:]}")
-            raise AssertionError(f"npm install cesium@{serve.CESIUM_VERSION} failed: {done.stderr}")
-        shutil.rmtree(target, ignore_errors=True)
-        part.rename(target)
-    finally:
-        shutil.rmtree(part, ignore_errors=True)
-    assert (build / "Cesium.js").is_file()
-    return build
+        return Path(serve.install_cesium())
+    except serve.InstallError as e:
+        if e.offline:
+            pytest.skip(f"cesium@{serve.CESIUM_VERSION} cannot be installed: {e}")
+        raise AssertionError(str(e)) from None
 
 
 @pytest.fixture(scope="module")
@@ -285,3 +265,57 @@ def test_the_screenshot_shows_shaded_terrain(viewed):
     assert 0.2 < ground.mean() < 0.8 and (ground > 0.95).mean() < 0.01 and (ground < 0.05).mean() < 0.01
     assert ground.std() > 0.05
     print(f"viewer: screenshot {SCREENSHOT}; ground luminance mean {ground.mean():.3f}, std {ground.std():.3f}")
+
+
+def test_make_demo_terrain_serves_the_sample_pyramid_headless(cesium, tmp_path):
+    """`make demo-terrain` builds the sample's terrain hierarchy and pyramid, then serves the viewer with no
+    display: its address comes on stdout, and the page, CesiumJS and layer.json are served from it."""
+    import queue
+    import threading
+    import urllib.request
+
+    make = shutil.which("make")
+    assert make, "make is not installed (Debian: apt-get install make)"
+    out = tmp_path / "demo"
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}  # headless, as in CI
+    with open(tmp_path / "stderr.log", "w") as err:
+        proc = subprocess.Popen([make, "--no-print-directory", "demo-terrain", f"DEMO_TERRAIN={out}", "DEMO_PORT=0"],
+                                cwd=ROOT, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=err,
+                                text=True, start_new_session=True)  # its own group: make and its server end together
+    lines = queue.Queue()
+    # A thread drains stdout, so that the wait for the address has a deadline and the pipe never fills.
+    threading.Thread(target=lambda: [lines.put(line) for line in proc.stdout] + [lines.put(None)],
+                     daemon=True).start()
+    try:
+        url, seen, end = None, [], time.monotonic() + 120
+        while url is None:
+            try:
+                line = lines.get(timeout=max(0.01, end - time.monotonic()))
+            except queue.Empty:
+                raise AssertionError(f"no address from make demo-terrain in 120 s: {seen[-10:]}") from None
+            assert line is not None, f"make demo-terrain ended ({proc.wait()}) without an address: " \
+                                     f"{seen[-10:]} {(tmp_path / 'stderr.log').read_text()[-2000:]}"
+            seen.append(line)
+            if re.fullmatch(r"http://127\.0\.0\.1:\d+/\n", line):
+                url = line.strip()
+        with urllib.request.urlopen(url, timeout=30) as page:
+            assert page.status == 200 and b"viewer.js" in page.read()
+        with urllib.request.urlopen(url + "cesium/Cesium.js", timeout=30) as script:
+            assert script.status == 200
+        with urllib.request.urlopen(url + "tiles/layer.json", timeout=30) as reply:
+            layer = json.loads(reply.read())
+        figures = (out / "tiles").glob("*/*/*.terrain")
+        zooms = {int(path.parts[-3]) for path in figures}
+        assert layer["format"] == terrain.FORMAT and layer["maxzoom"] == max(zooms) and layer["maxzoom"] >= 12
+        # auto-terrain: one level a zoom from the first fitting one, so the finest zooms take distinct levels.
+        levels = open_hierarchy(out / "mount_washington_tin.gpkg").hierarchy.levels
+        assert len(levels) >= 5 and [float(lv.tolerance) for lv in levels] == sorted(
+            (float(lv.tolerance) for lv in levels), reverse=True)
+        assert proc.poll() is None, "the server stopped on its own"
+        assert "no display" in (tmp_path / "stderr.log").read_text()
+    finally:
+        try:
+            os.killpg(proc.pid, 15)
+        except ProcessLookupError:
+            pass
+        proc.wait(30)

@@ -112,9 +112,10 @@ def on_cluster(fn, tasks, address, is_cancelled, on_result, say=None):
     stop = distributed.Event(name, client=client)
     try:
         # The workers may run in other folders: a DEM named relative to this one is sent by its full path.
-        futures = [client.submit(_on_dask_worker, fn, _absolute(task), name, key=f"aht-tile-{task.index}-{name}",
-                                 pure=False)
-                   for task in tasks]
+        # A key by the task's place in the list: unique in the run whatever the tasks are (tiles, or
+        # the terrain's blocks, which are tuples).
+        futures = [client.submit(_on_dask_worker, fn, _absolute(task), name, key=f"aht-tile-{i}-{name}", pure=False)
+                   for i, task in enumerate(tasks)]
         pending = set(futures)
         watch = _Workers(client, address, say)
         try:

@@ -65,6 +65,9 @@ def parser():
     terrain.add_argument("hierarchy", help="the GeoPackage written by aht")
     terrain.add_argument("outdir", help="the folder to write (new, or empty)")
     terrain.add_argument("--workers", type=int, default=1, help="processes making tiles (0: one per core; default 1)")
+    terrain.add_argument("--scheduler", metavar="ADDRESS",
+                         help="make the tiles on the dask.distributed scheduler at ADDRESS (tcp://host:8786) "
+                              "instead of --workers: the same files")
     return top
 
 
@@ -248,11 +251,14 @@ def _terrain(args):
 
     lines = []
     start = time.perf_counter()
-    figures = write_terrain(args.hierarchy, args.outdir, workers=args.workers, log=lines.append)
+    figures = write_terrain(args.hierarchy, args.outdir, workers=args.workers, log=lines.append,
+                            scheduler=args.scheduler)
     seconds = time.perf_counter() - start
     tiles = sum(figures["tiles"])
     per_zoom = zip(figures["zooms"], figures["tiles"])
-    rate = f"{tiles / max(seconds, 1e-9):.1f} tiles/s, {args.workers} worker{'s' if args.workers != 1 else ''}"
+    where = (f"on the Dask scheduler {args.scheduler}" if args.scheduler else "one worker per core" if not args.workers
+             else f"{args.workers} worker{'s' if args.workers != 1 else ''}")
+    rate = f"{tiles / max(seconds, 1e-9):.1f} tiles/s, {where}"
     empty = f" ({len(figures['empty'])} of them empty: CesiumJS asks for both roots)" if figures["empty"] else ""
     return lines + [f"zoom {z} (level {k}): {n} tile{'s' if n != 1 else ''}" + (empty if z == 0 else "")
                     for z, (k, n) in enumerate(per_zoom)] + [

@@ -24,6 +24,7 @@ metadata extension), CesiumJS takes both zoom-0 tiles as available whatever `ava
 for them; a root without data is written empty (no vertices, no triangles), which it decodes as such
 (tests/core/test_viewer.py). It is the one tile without data that is written.
 """
+import contextlib
 import gzip
 import json
 import math
@@ -542,13 +543,21 @@ def layer_json(name, zooms, written, bounds):
     }
 
 
-def write_terrain(hierarchy_path, outdir, workers=1, progress=None, is_cancelled=None, log=None):
+def write_terrain(hierarchy_path, outdir, workers=1, progress=None, is_cancelled=None, log=None, scheduler=None):
     """Write the pyramid of the hierarchy GeoPackage at `hierarchy_path` into the new (or empty)
     folder `outdir`. Returns a dict of figures: zooms (level per zoom), tiles per zoom (the empty roots
-    among them), vertices, triangles, empty (the empty root tiles written)."""
+    among them), vertices, triangles, empty (the empty root tiles written).
+
+    workers: processes on this machine (0: one per core); scheduler: the address of a dask.distributed
+    scheduler whose workers make the blocks instead (workers is then ignored). The blocks carry their
+    pieces of the level, so the cluster's workers need aht's code but not the GeoPackage; the files are
+    written here, with the same bytes either way."""
     log = log or (lambda message: None)
     progress = progress or (lambda fraction: None)
     workers = check_workers(workers)
+    if scheduler is not None:
+        from ..parallel.cluster import check_scheduler  # Dask is imported only for a cluster run
+        check_scheduler(scheduler)
     hierarchy_path = os.path.abspath(os.fspath(hierarchy_path))
     outdir = os.path.abspath(os.fspath(outdir))
     _check_outdir(outdir)
@@ -592,10 +601,11 @@ def write_terrain(hierarchy_path, outdir, workers=1, progress=None, is_cancelled
                 yield z, x0, y0, x1, y1, Piece(prep, zooms[z], rect), mine
 
     try:
-        with shared_pool(workers):  # the same processes for every zoom
+        # The same processes for every zoom; a cluster keeps its own workers.
+        with contextlib.nullcontext() if scheduler else shared_pool(workers):
             for zoom in reversed(range(len(zooms))):
-                run_tasks(make_block, list(zoom_tasks(zoom)), workers=workers, is_cancelled=is_cancelled,
-                          on_result=on_result)
+                run_tasks(make_block, list(zoom_tasks(zoom)), workers=workers, scheduler=scheduler,
+                          is_cancelled=is_cancelled, on_result=on_result, say=log)
         # CesiumJS asks for both roots (see above): one without data is written empty.
         for x in [x for x in (0, 1) if (0, x, 0) not in written]:
             figures["empty"].append((0, x, 0))

@@ -311,6 +311,36 @@ def test_one_and_two_workers_write_the_same_bytes(hierarchy, pyramid, tmp_path):
         assert (out / name).read_bytes() == (two / name).read_bytes(), name
 
 
+def test_a_dask_cluster_writes_the_same_bytes_as_one_worker(hierarchy, pyramid, tmp_path):
+    """The blocks made on a LocalCluster's worker processes, through write_terrain and through the command
+    line's --scheduler: every file the same bytes as one worker's."""
+    distributed = pytest.importorskip("distributed")
+    out, _ = pyramid
+    on_api, on_cli = tmp_path / "cluster", tmp_path / "cluster-cli"
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None,
+                                  processes=True) as local:
+        figures = terrain.write_terrain(hierarchy, on_api, scheduler=local.scheduler_address)
+        done = subprocess.run([sys.executable, "-m", "core", "terrain", str(hierarchy), str(on_cli), "--scheduler",
+                               local.scheduler_address], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert f"on the Dask scheduler {local.scheduler_address}" in done.stdout and "53 tiles" in done.stdout
+    assert sum(figures["tiles"]) == 53
+    files = sorted(p.relative_to(out) for p in out.rglob("*") if p.is_file())
+    assert len(files) == 54  # 53 tiles (the empty east root among them) and layer.json
+    for folder in (on_api, on_cli):
+        assert files == sorted(p.relative_to(folder) for p in folder.rglob("*") if p.is_file())
+        for name in files:
+            assert (out / name).read_bytes() == (folder / name).read_bytes(), (folder, name)
+
+
+def test_a_scheduler_that_is_no_address_is_refused_before_any_output(hierarchy, tmp_path):
+    pytest.importorskip("distributed")
+    out = tmp_path / "never"
+    with pytest.raises(InputError, match="expected the address of a running dask.distributed scheduler"):
+        terrain.write_terrain(hierarchy, out, scheduler="tcp://no such host:8786")
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
 def test_32_bit_indices_past_64_ki_vertices():
     side = 300  # 90,000 vertices
     r, c = np.mgrid[0:side, 0:side]

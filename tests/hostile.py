@@ -6,7 +6,8 @@ The checker reads the tampered file with sqlite3 and struct alone (nothing of co
 the tools' outputs with OGR and a strict parser of its own: whatever a tool accepts must hold
 together as the file itself says (every face on vertices there are, every vertex a post of the
 grid the points span, each triangle as the file has it, no overlap, the whole of the original
-level's area covered, each sampled height inside its triangle).
+level's area covered, each sampled height inside its triangle). The terrain export, which reads the file
+its own way, is run on the same cases by tests/core/test_hostile_files.py (check_terrain).
 
 `/usr/bin/python3 tests/hostile.py [WORD...]` prints the table of every case (or those whose name
 holds a WORD) and its outcome, in Markdown.
@@ -379,6 +380,75 @@ def check_export(tampered, output, level):
         f"export: {len(vertices)} vertices, the level has {n_points}"
     assert (vertices == np.array([points[i][2:] for i in range(1, n_points + 1)])).all(), "export: vertices"
     assert got.tolist() == [list(face) for face in faces], "export: faces"
+
+
+def read_terrain_tile_strictly(data, rect):
+    """(lon, lat, height, (n, 3) triangles) of a gzipped quantized-mesh-1.0 tile, read by the
+    specification: every index a vertex, the edge lists and extensions where they belong, nothing after."""
+    import gzip
+
+    data = gzip.decompress(data)
+    lo_h, hi_h = struct.unpack_from("<2f", data, 24)
+    n, = struct.unpack_from("<I", data, 88)
+    at, size = 92 + 6 * n, 4 if n > 65536 else 2
+    q = [np.cumsum([(c >> 1) ^ -(c & 1) for c in struct.unpack_from(f"<{n}H", data, 92 + 2 * n * k)])
+         for k in range(3)]
+    assert all(((v >= 0) & (v <= 32767)).all() for v in q), "terrain: u, v or height outside 0..32767"
+    at += (-at) % size
+    count, = struct.unpack_from("<I", data, at)
+    codes, highest, indices = struct.unpack_from(f"<{3 * count}{'I' if size == 4 else 'H'}", data, at + 4), 0, []
+    for code in codes:
+        assert code <= highest, "terrain: a high-water-mark code past the highest vertex"
+        indices.append(highest - code)
+        highest += code == 0
+    assert highest == n, f"terrain: {highest} vertices used of {n}"
+    at += 4 + 3 * count * size
+    for _ in range(4):  # the west, south, east and north edge lists
+        edge, = struct.unpack_from("<I", data, at)
+        assert all(i < n for i in struct.unpack_from(f"<{edge}{'I' if size == 4 else 'H'}", data, at + 4))
+        at += 4 + edge * size
+    while at < len(data):
+        ident, length = struct.unpack_from("<BI", data, at)
+        assert ident in (1, 4) and at + 5 + length <= len(data), f"terrain: extension {ident} of {length} bytes"
+        at += 5 + length
+    w, s, e, n_ = rect
+    u, v, h = (np.array(a, np.float64) / 32767 for a in q)
+    return w + u * (e - w), s + v * (n_ - s), lo_h + h * (hi_h - lo_h), np.array(indices, np.int64).reshape(-1, 3)
+
+
+def check_terrain(tampered, output):
+    """The pyramid: layer.json lists exactly the tiles written, each tile reads by the specification,
+    its heights those of the file's points, and the finest zoom's tiles cover the finest level's area as
+    the file has it (its points' geometries, its corners)."""
+    import json
+
+    con = sqlite3.connect(f"file:{tampered}?mode=ro", uri=True)
+    try:
+        points = {fid: _geometry(blob) for fid, blob in con.execute("SELECT fid, geom FROM points")}
+        finest, = con.execute("SELECT max(level) FROM levels").fetchone()
+        corners = con.execute(f"SELECT v1, v2, v3 FROM level_{finest}").fetchall()
+    finally:
+        con.close()
+    z = np.array([p[2] for p in points.values()])
+    area = sum(abs(_area(np.array([points[v][:2] for v in c]))) for c in corners)
+    layer = json.loads((Path(output) / "layer.json").read_text())
+    files = {tuple(int(p) for p in f.relative_to(output).with_suffix("").parts)
+             for f in Path(output).glob("*/*/*.terrain")}
+    listed = {(zoom, x, y) for zoom, ranges in enumerate(layer["available"]) for r in ranges
+              for x in range(r["startX"], r["endX"] + 1) for y in range(r["startY"], r["endY"] + 1)}
+    assert listed == files, f"terrain: layer.json lists {len(listed)} tiles, {len(files)} written"
+    covered = 0.0
+    for zoom, x, y in sorted(files):
+        d = 180.0 / 2 ** zoom
+        lon, lat, h, tri = read_terrain_tile_strictly((Path(output) / str(zoom) / str(x) / f"{y}.terrain")
+                                                      .read_bytes(), (-180 + x * d, -90 + y * d, -180 + (x + 1) * d,
+                                                                      -90 + (y + 1) * d))
+        assert not len(h) or z.min() - 1e-3 <= h.min() and h.max() <= z.max() + 1e-3, \
+            f"terrain: heights {h.min()}..{h.max()} in tile {zoom}/{x}/{y}, the points' {z.min()}..{z.max()}"
+        if zoom == layer["maxzoom"]:
+            covered += sum(abs(_area(np.column_stack([lon[t], lat[t]]))) for t in tri)
+    # The 16-bit grid moves the sample's cover by 3e-6 of it; its smallest triangle is 9e-5 of it.
+    assert abs(covered - area) <= 2e-5 * area, f"terrain: the finest zoom covers {covered}, the finest level {area}"
 
 
 # ---------------------------------------------------------------- a case, run

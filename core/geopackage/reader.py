@@ -3,6 +3,7 @@
 
 Plain sqlite3 on the file opened read-only: reading needs no OGR.
 """
+import contextlib
 import json
 import os
 import sqlite3
@@ -26,12 +27,19 @@ def read_geopackage(path):
 def read_with_points(path):
     """(Hierarchy, (n, 3) x, y, z of its points, the header's CRS WKT) of a file written by
     write_geopackage."""
+    with connected(path) as con:
+        return _read(con)
+
+
+@contextlib.contextmanager
+def connected(path):
+    """The file opened read-only; what is wrong in it an InputError that names it."""
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise InputError(f"{path}: no such file: expected a GeoPackage written by aht")
     con = sqlite3.connect(f"file:{_uri_path(path)}?mode=ro", uri=True)
     try:
-        return _read(con)
+        yield con
     except InputError as e:  # the file is aht's, but a value in it is wrong
         raise InputError(f"{path}: {e}") from None
     except sqlite3.DatabaseError as e:
@@ -62,7 +70,7 @@ _NAMES = {"int": "an integer", "real": "a finite number", "text": "text", "blob"
 _LARGEST = 2 ** 31 - 1  # rows, columns and counts are int32 in the Hierarchy
 
 
-def _tables(con):
+def real_tables(con):
     """{name: CREATE statement} of the file's real tables: a view (which may run any query, without end)
     or a virtual table is no table aht wrote."""
     return {name: sql for name, sql in con.execute("SELECT name, sql FROM sqlite_master WHERE type = 'table'")
@@ -114,8 +122,12 @@ def _within(name, value, lo, hi):
     return value
 
 
-def _read(con):
-    tables = _tables(con)
+def read_summary(con):
+    """(header values: rows, cols, spacing_x, spacing_y, n_levels, method, options, crs; the levels
+    table's rows: level, tolerance, n_points, n_triangles, max_error, rmse, met, mean_children) of an
+    open file, checked as read_with_points checks them: what a reader of a window of the file
+    (window.py) needs first, without reading its triangles."""
+    tables = real_tables(con)
     (rows, cols, sx, sy, n_levels, method, options, crs), = _rows(con, tables, "header", _HEADER, 1, "one row")
     _within("header.rows", rows, 1, _LARGEST)
     _within("header.cols", cols, 1, _LARGEST)
@@ -144,6 +156,12 @@ def _read(con):
     if not all(t > 0 for t in tolerances) or any(a <= b for a, b in zip(tolerances, tolerances[1:])):
         raise InputError(f"levels.tolerance: expected positive tolerances, decreasing level after level, got "
                          f"{tolerances}")
+    return (rows, cols, sx, sy, n_levels, method, options, crs), stats
+
+
+def _read(con):
+    tables = real_tables(con)
+    (rows, cols, sx, sy, n_levels, method, options, crs), stats = read_summary(con)
     m = stats[-1][2]  # the finest level uses every point
     points = _rows(con, tables, "points", _POINTS, m, f"{m} rows (levels.n_points of the finest level)")
     numbers = np.array([p[:6] for p in points], np.float64)

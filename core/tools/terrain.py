@@ -15,9 +15,12 @@ a border hold the same points on it, and every vertex is numbered in order of fi
 high-water-mark index code needs). Normals come from the whole level, not from the tile, so that
 they agree along the borders too. Heights stay in metres above the DEM's vertical datum: no geoid
 is applied. Each tile depends on nothing but the hierarchy, so tiles are made in any order, in any
-process, with the same bytes (gzip with no time stamp). The caller reads the GeoPackage once and gives
-each block of tiles its piece of the level (Piece): the workers read no file. The zooms are made finest
-first, so that each tile's metadata names the children that were written.
+process, with the same bytes (gzip with no time stamp). The caller reads only the header, the levels
+table and the R*trees' extents; each block of tiles is made by a worker that reads its own piece of the
+level through the level's R*tree (Piece, geopackage/window.py), with the ring of triangles around it
+that the normals need, and says how many of the level's triangles it owns, so that an R*tree that
+misses one is caught. The zooms are made finest first, so that each tile's metadata names the children
+that were written.
 
 Both root tiles are always written: given `metadataAvailability` (without which it cannot read the
 metadata extension), CesiumJS takes both zoom-0 tiles as available whatever `available` says, and asks
@@ -25,6 +28,8 @@ for them; a root without data is written empty (no vertices, no triangles), whic
 (tests/core/test_viewer.py). It is the one tile without data that is written.
 """
 import contextlib
+import dataclasses
+import functools
 import gzip
 import json
 import math
@@ -32,13 +37,15 @@ import os
 import shutil
 import struct
 import tempfile
+import types
 
 import numpy as np
 
 from ..errors import Cancelled, InputError
+from ..geopackage import window
+from ..geopackage.reader import connected, read_summary
 from ..options import TERRAIN_ZOOM_0_ERROR
 from ..parallel.pool import check_workers, run_tasks, shared_pool
-from .stored import open_hierarchy
 
 WGS84_A = 6378137.0
 WGS84_B = 6356752.314245179
@@ -81,107 +88,114 @@ def zoom_levels(bounds):
                      f"({zoom_error(MAX_ZOOM):.3g} m), got {bounds[-1]:g} m")
 
 
+def tile_of(zoom, lon, lat):
+    """(x, y) arrays: the tiles of `zoom` holding the points (lon, lat) in degrees (on a border: the
+    tile east or north of it; the world's east and north edges in the last tiles)."""
+    d = 180.0 / 2 ** zoom
+    return (np.clip(np.floor((lon + 180.0) / d), 0, 2 ** (zoom + 1) - 1),
+            np.clip(np.floor((lat + 90.0) / d), 0, 2 ** zoom - 1))
+
+
 def tile_rectangle(zoom, x, y):
     """(west, south, east, north) in degrees; exact in binary floating point, so shared borders are equal."""
     d = 180.0 / 2 ** zoom
     return -180.0 + x * d, -90.0 + y * d, -180.0 + (x + 1) * d, -90.0 + (y + 1) * d
 
 
-# -- the hierarchy, ready for cutting (once per process) --------------------------------------
+# -- a level's piece under a block of tiles, read from the file through its R*tree --------------
 
-class Prepared:
-    """The points in degrees and ECEF, and per level the triangles' boxes and area-weighted normals."""
-
-    def __init__(self, stored):
-        import pyproj
-
-        self.stored = stored
-        h = stored.hierarchy
-        if not stored.crs_wkt:
-            raise InputError("hierarchy: expected a CRS to place it on the globe, got none; "
-                             "rebuild it from a DEM with a CRS (gdal_translate -a_srs)")
-        source = pyproj.CRS.from_wkt(stored.crs_wkt)
-        x, y = np.asarray(stored.point_x, np.float64), np.asarray(stored.point_y, np.float64)
-        if source.equals(pyproj.CRS.from_epsg(4326), ignore_axis_order=True):
-            lon, lat = x.copy(), y.copy()
-        else:
-            lon, lat = pyproj.Transformer.from_crs(source, pyproj.CRS.from_epsg(4326), always_xy=True).transform(x, y)
-            lon, lat = np.asarray(lon, np.float64), np.asarray(lat, np.float64)
-        if not (np.isfinite(lon).all() and np.isfinite(lat).all()) or np.abs(lat).max() > 90 \
-                or np.abs(lon).max() > 180:
-            raise InputError("hierarchy: expected points that fall on the globe in EPSG:4326, got some outside "
-                             "it (the CRS's area of use?)")
-        self.lon, self.lat, self.z = lon, lat, np.asarray(h.point_z, np.float64)
-        self.lonlatz = np.column_stack([lon, lat, self.z])
-        self.ecef = ecef(lon, lat, self.z)
-        self.bounds = [level_bound(lv) for lv in h.levels]
-        self.levels = [_LevelGeometry(lv, self) for lv in h.levels]
+@dataclasses.dataclass(frozen=True)
+class Source:
+    """What a block's worker needs to read its piece: the file, its CRS, and per level its first
+    tri_id, its triangles, points and widest box (in the file's CRS). Small: it goes with every task."""
+    path: str
+    crs_wkt: str
+    levels: tuple  # ((first tri_id, n_triangles, n_points, (widest, tallest box)), ...)
 
 
-class _LevelGeometry:
-    def __init__(self, level, prepared):
-        t = level.triangles.astype(np.int64)
-        lon, lat = prepared.lon[t], prepared.lat[t]
-        # Counter-clockwise in degrees (east, north), whatever the source CRS's orientation.
-        flip = (lon[:, 1] - lon[:, 0]) * (lat[:, 2] - lat[:, 0]) - (lon[:, 2] - lon[:, 0]) * (lat[:, 1] - lat[:, 0]) < 0
-        t[flip] = t[flip][:, [0, 2, 1]]
-        self.triangles = t
-        self.neighbours = level.neighbours.astype(np.int64).copy()
-        # Swapping corners 1 and 2 turns edges (0-1, 1-2, 2-0) into (0-2, 2-1, 1-0).
-        self.neighbours[flip] = self.neighbours[flip][:, [2, 1, 0]]
-        self.lo_lon, self.hi_lon = lon.min(1), lon.max(1)
-        self.lo_lat, self.hi_lat = lat.min(1), lat.max(1)
-        self._ecef, self._points = prepared.ecef, len(prepared.z)
-        self._face = self._vertex_normal = self._edge_normal = None
+@functools.lru_cache(maxsize=4)
+def _transformers(crs_wkt):
+    """(the file's CRS to EPSG:4326, back), both None when the file is in EPSG:4326."""
+    import pyproj
 
-    # The normals are made on first use: a run's caller, which only plans the tiles, never needs them.
-    @property
-    def face(self):
-        """(n, 3) each triangle's normal, twice its area long (ECEF, outwards)."""
-        if self._face is None:
-            p = self._ecef[self.triangles]
-            self._face = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-        return self._face
+    source, degrees = pyproj.CRS.from_wkt(crs_wkt), pyproj.CRS.from_epsg(4326)
+    if source.equals(degrees, ignore_axis_order=True):
+        return None, None
+    return (pyproj.Transformer.from_crs(source, degrees, always_xy=True),
+            pyproj.Transformer.from_crs(degrees, source, always_xy=True))
 
-    @property
-    def vertex_normal(self):
-        """(m, 3) each point's normal: its triangles' normals added, so weighted by their areas."""
-        if self._vertex_normal is None:
-            vertex = np.zeros((self._points, 3))
-            for k in range(3):
-                np.add.at(vertex, self.triangles[:, k], self.face)
-            self._vertex_normal = vertex
-        return self._vertex_normal
 
-    @property
-    def edge_normal(self):
-        """(n, 3, 3) the normal of a cut point on each triangle's edge k: the edge's two triangles' normals
-        added, the lower index first (so the same from either side), or the triangle's own on the border."""
-        if self._edge_normal is None:
-            t = np.arange(len(self.triangles))[:, None]
-            o = self.neighbours
-            inner = o >= 0
-            a, b = np.where(inner, np.minimum(t, o), t), np.where(inner, np.maximum(t, o), t)
-            face = self.face
-            self._edge_normal = np.where(inner[..., None], face[a] + face[b], face[t])
-        return self._edge_normal
+def _to_degrees(crs_wkt, x, y):
+    forward, _ = _transformers(crs_wkt)
+    if forward is None:
+        lon, lat = x.copy(), y.copy()
+    else:
+        lon, lat = (np.asarray(v, np.float64) for v in forward.transform(x, y))
+    if not (np.isfinite(lon).all() and np.isfinite(lat).all()) or (len(lon) and (
+            np.abs(lat).max() > 90 or np.abs(lon).max() > 180)):
+        raise InputError("hierarchy: expected points that fall on the globe in EPSG:4326, got some outside "
+                         "it (the CRS's area of use?)")
+    return lon, lat
+
+
+def _box_in_file(crs_wkt, rect, widest):
+    """(minx, maxx, miny, maxy) in the file's CRS holding every triangle whose box in degrees meets
+    `rect`: the rectangle itself in EPSG:4326 (the R*tree's boxes are rounded outwards); else its
+    transformed bounds, widened by the level's widest box (a box in degrees and one in the file's CRS
+    are not each other's image)."""
+    w, s, e, n = rect
+    _, back = _transformers(crs_wkt)
+    if back is None:
+        return w, e, s, n
+    x0, y0, x1, y1 = back.transform_bounds(w, s, e, n, densify_pts=21)
+    return x0 - widest[0], x1 + widest[0], y0 - widest[1], y1 + widest[1]
 
 
 class Piece:
-    """A level's triangles whose boxes meet a rectangle, with what cutting them needs: what a task
-    carries to its worker, so that a worker reads no file. The points are renumbered in their order,
-    so that an edge's lower point is the same here as in the whole level."""
+    """A level's triangles whose boxes (in degrees) meet a rectangle, with what cutting them needs, read
+    from the file by the worker that cuts them. The points are renumbered in their order, so that an
+    edge's lower point is the same here as in the whole level. Normals come from the whole level: a
+    point's from every triangle around it, an edge's from both its triangles; those are read too (the
+    triangles whose boxes meet the piece's points' box hold every triangle around them), and added in
+    the level's order, so they are the same bits in every piece."""
 
-    def __init__(self, prep, level, rect):
-        geometry = prep.levels[level - 1]
-        ids = np.sort(np.concatenate(_candidates(geometry, rect)))  # the level's order
-        points, local = np.unique(geometry.triangles[ids], return_inverse=True)
+    def __init__(self, source, level, rect):
+        first, n_triangles, n_points, widest = source.levels[level - 1]
+        read = _Points(source, n_points)
+        with connected(source.path) as con:
+            window.prepare(con)
+            box = _box_in_file(source.crs_wkt, rect, widest)
+            fids = window.triangle_ids(con, level, n_triangles, [box])
+            ids, corners, neighbours = window.triangles(con, level, first, n_triangles, n_points, fids)
+            lon, lat = read.degrees(con, corners)
+            mine = ((lon.max(1) >= rect[0]) & (lon.min(1) <= rect[2]) & (lat.max(1) >= rect[1])
+                    & (lat.min(1) <= rect[3]))
+            self.empty = not mine.any()
+            if self.empty:
+                return
+            # The triangles around the piece's points: those read, and those whose boxes meet the
+            # points' box outside the box read (a ring one triangle wide).
+            x, y = read.xy(corners[mine])
+            ring = np.setdiff1d(window.triangle_ids(con, level, n_triangles, _outside(
+                (x.min(), x.max(), y.min(), y.max()), box)), fids, assume_unique=True)
+            if len(ring):
+                more = window.triangles(con, level, first, n_triangles, n_points, ring)
+                order = np.argsort(np.concatenate([ids, more[0]]), kind="stable")
+                ids, corners, neighbours = (np.concatenate([old, new])[order] for old, new in
+                                            zip((ids, corners, neighbours), more))
+                mine = np.concatenate([mine, np.zeros(len(ring), bool)])[order]
+                lon, lat = read.degrees(con, corners)
+        corners, neighbours = _counter_clockwise(corners, neighbours, lon, lat)
+        face = _faces(read.ecef(corners))
+        at = np.flatnonzero(mine)
+        points, local = np.unique(corners[at], return_inverse=True)
         self.triangles = local.reshape(-1, 3).astype(np.int32)
-        self.lo_lon, self.hi_lon = geometry.lo_lon[ids], geometry.hi_lon[ids]
-        self.lo_lat, self.hi_lat = geometry.lo_lat[ids], geometry.hi_lat[ids]
-        self.face, self.edge_normal = geometry.face[ids], geometry.edge_normal[ids]
-        self.lonlatz = prep.lonlatz[points]
-        self.vertex_normal = geometry.vertex_normal[points]
+        lon, lat = lon[at], lat[at]
+        self.lo_lon, self.hi_lon, self.lo_lat, self.hi_lat = lon.min(1), lon.max(1), lat.min(1), lat.max(1)
+        self.face = face[at]
+        self.edge_normal = _edge_normals(ids, corners, neighbours, face, at, source.path, level)
+        self.lonlatz = read.lonlatz(points)
+        self.vertex_normal = _vertex_normals(corners, face, points, n_points)
 
     @property
     def lon(self):
@@ -194,6 +208,109 @@ class Piece:
     @property
     def z(self):
         return self.lonlatz[:, 2]
+
+    def owned(self, zoom, x0, y0, x1, y1):
+        """How many of the piece's triangles have the south-west corner of their box in the block
+        x0..x1, y0..y1 of `zoom`: each triangle of the level is owned by one block of the zoom."""
+        if self.empty:
+            return 0
+        tx, ty = tile_of(zoom, self.lo_lon, self.lo_lat)
+        return int(((tx >= x0) & (tx <= x1) & (ty >= y0) & (ty <= y1)).sum())
+
+    def extent(self):
+        """(west, south, east, north) of the piece's triangles."""
+        return self.lo_lon.min(), self.lo_lat.min(), self.hi_lon.max(), self.hi_lat.max()
+
+
+class _Points:
+    """The points a piece reads, each once, by index: map coordinates, degrees, heights."""
+
+    def __init__(self, source, n_points):
+        self.source = source
+        self.row = np.full(n_points, -1, np.int64)  # of each point index, its row in the arrays below
+        self.xyz = np.zeros((0, 3))
+        self.lon_lat = np.zeros((0, 2))
+
+    def degrees(self, con, corners):
+        """(lon, lat) shaped as `corners` (point indexes), reading the points not read yet."""
+        wanted = np.unique(corners)
+        new = wanted[self.row[wanted] < 0]
+        if len(new):
+            xyz = window.points(con, new)
+            lon, lat = _to_degrees(self.source.crs_wkt, xyz[:, 0], xyz[:, 1])
+            self.row[new] = len(self.xyz) + np.arange(len(new))
+            self.xyz = np.concatenate([self.xyz, xyz])
+            self.lon_lat = np.concatenate([self.lon_lat, np.stack([lon, lat], 1)])
+        rows = self.row[corners]
+        return self.lon_lat[rows, 0], self.lon_lat[rows, 1]
+
+    def xy(self, corners):
+        rows = self.row[corners]
+        return self.xyz[rows, 0], self.xyz[rows, 1]
+
+    def lonlatz(self, ids):
+        rows = self.row[ids]
+        return np.column_stack([self.lon_lat[rows, 0], self.lon_lat[rows, 1], self.xyz[rows, 2]])
+
+    def ecef(self, corners):
+        """(m, 3, 3) the corners in ECEF."""
+        rows = self.row[corners]
+        return ecef(self.lon_lat[rows, 0], self.lon_lat[rows, 1], self.xyz[rows, 2])
+
+
+def _outside(outer, inner):
+    """Boxes (minx, maxx, miny, maxy) covering the part of box `outer` outside box `inner`."""
+    (x0, x1, y0, y1), (i0, i1, j0, j1) = outer, inner
+    boxes = [(x0, i0, y0, y1)] if x0 < i0 else []
+    boxes += [(i1, x1, y0, y1)] if x1 > i1 else []
+    boxes += [(max(x0, i0), min(x1, i1), y0, j0)] if y0 < j0 else []
+    boxes += [(max(x0, i0), min(x1, i1), j1, y1)] if y1 > j1 else []
+    return boxes
+
+
+def _counter_clockwise(corners, neighbours, lon, lat):
+    """Corners counter-clockwise in degrees (east, north), whatever the file's CRS's orientation;
+    swapping corners 1 and 2 turns edges (0-1, 1-2, 2-0) into (0-2, 2-1, 1-0)."""
+    flip = (lon[:, 1] - lon[:, 0]) * (lat[:, 2] - lat[:, 0]) - (lon[:, 2] - lon[:, 0]) * (lat[:, 1] - lat[:, 0]) < 0
+    corners, neighbours = corners.copy(), neighbours.copy()
+    corners[flip] = corners[flip][:, [0, 2, 1]]
+    neighbours[flip] = neighbours[flip][:, [2, 1, 0]]
+    return corners, neighbours
+
+
+def _faces(p):
+    """(n, 3) each triangle's normal, twice its area long (ECEF, outwards)."""
+    return np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+
+
+def _vertex_normals(corners, face, points, n_points):
+    """(len(points), 3) each point's normal: the faces of its triangles (all of them among `corners`)
+    added in the level's order, so weighted by their areas."""
+    slot = np.full(n_points, -1, np.int64)
+    slot[points] = np.arange(len(points))
+    vertex = np.zeros((len(points), 3))
+    for k in range(3):
+        at = slot[corners[:, k]]
+        np.add.at(vertex, at[at >= 0], face[at >= 0])
+    return vertex
+
+
+def _edge_normals(ids, corners, neighbours, face, at, path, level):
+    """(len(at), 3, 3) the normal of a cut point on edge k (corners k, k + 1) of the triangles at `at`:
+    the edge's two triangles' faces added, the lower index first (so the same from either side), or
+    the triangle's own on the border."""
+    t = ids[at][:, None]
+    o = neighbours[at]
+    inner = o >= 0
+    where = np.minimum(np.searchsorted(ids, np.where(inner, o, t)), len(ids) - 1)
+    ends = corners[at][..., None], np.roll(corners[at], -1, axis=1)[..., None]
+    shared = (corners[where] == ends[0]).any(-1) & (corners[where] == ends[1]).any(-1)
+    if (ids[where] != np.where(inner, o, t)).any() or not (shared & (o != t) | ~inner).all():
+        raise InputError(f"{path}: level_{level}.nbr1..nbr3, rtree_level_{level}_geom: expected each triangle's "
+                         "neighbours around it (sharing an edge, their boxes where they are), got one that is not")
+    own = np.broadcast_to(at[:, None], o.shape)
+    a, b = np.where(inner & (o < t), where, own), np.where(inner & (o < t), own, where)
+    return np.where(inner[..., None], face[a] + face[b], face[own])
 
 
 def ecef(lon, lat, height):
@@ -484,17 +601,51 @@ def ranges(tiles):
 
 # -- the pyramid ------------------------------------------------------------------------------
 
-def _plan(prep, zooms):
-    """Blocks (zoom, x0, y0, x1, y1) of at most BLOCK x BLOCK tiles of each zoom over the levels' extent."""
+def _open(path):
+    """(Source, the levels' error bounds, each level's extent (west, south, east, north) in degrees)
+    of a hierarchy GeoPackage, from its header, its levels table and its R*trees: no triangle is read
+    here, each worker reads its own (Piece)."""
+    import pyproj
+
+    with connected(path) as con:
+        header, stats = read_summary(con)
+        crs = header[7] or ""
+        if not crs:
+            raise InputError("hierarchy: expected a CRS to place it on the globe, got none; "
+                             "rebuild it from a DEM with a CRS (gdal_translate -a_srs)")
+        try:
+            pyproj.CRS.from_wkt(crs)
+        except pyproj.exceptions.CRSError:
+            raise InputError(f"header.crs: expected the WKT of a CRS, got {crs[:60]!r}") from None
+        levels, extents, first = [], [], 1
+        for level, _, n_points, n_triangles, *_ in stats:
+            box, widest = window.level_extent(con, level, n_triangles)
+            levels.append((first, n_triangles, n_points, widest))
+            extents.append(_extent_in_degrees(crs, box))
+            first += n_triangles
+    bounds = [level_bound(types.SimpleNamespace(tolerance=s[1], met=bool(s[6]), error=s[4])) for s in stats]
+    return Source(path=path, crs_wkt=crs, levels=tuple(levels)), bounds, extents
+
+
+def _extent_in_degrees(crs_wkt, box):
+    """(west, south, east, north) holding a box (minx, maxx, miny, maxy) of the file's CRS: its
+    transformed bounds and 1 % more each way (a few blocks of tiles more, all empty, cost little; one
+    too few would lose triangles, which the owned count would say)."""
+    minx, maxx, miny, maxy = box
+    forward, _ = _transformers(crs_wkt)
+    if forward is None:
+        return minx, miny, maxx, maxy
+    w, s, e, n = forward.transform_bounds(minx, miny, maxx, maxy, densify_pts=21)
+    dx, dy = (e - w) / 100, (n - s) / 100
+    return max(w - dx, -180.0), max(s - dy, -90.0), min(e + dx, 180.0), min(n + dy, 90.0)
+
+
+def _plan(extents, zooms):
+    """Blocks (zoom, x0, y0, x1, y1) of at most BLOCK x BLOCK tiles of each zoom over its level's extent."""
     tasks = []
     for zoom, level in enumerate(zooms):
-        g = prep.levels[level - 1]
-        if not len(g.triangles):
-            continue
-        d = 180.0 / 2 ** zoom
-        x0, x1 = (int(np.clip(math.floor((v + 180.0) / d), 0, 2 ** (zoom + 1) - 1))
-                  for v in (g.lo_lon.min(), g.hi_lon.max()))
-        y0, y1 = (int(np.clip(math.floor((v + 90.0) / d), 0, 2 ** zoom - 1)) for v in (g.lo_lat.min(), g.hi_lat.max()))
+        w, s, e, n = extents[level - 1]
+        (x0, x1), (y0, y1) = (a.astype(int).tolist() for a in tile_of(zoom, np.array([w, e]), np.array([s, n])))
         for by in range(y0, y1 + 1, BLOCK):
             for bx in range(x0, x1 + 1, BLOCK):
                 tasks.append((zoom, bx, by, min(bx + BLOCK - 1, x1), min(by + BLOCK - 1, y1)))
@@ -503,10 +654,15 @@ def _plan(prep, zooms):
 
 
 def make_block(task, is_cancelled=lambda: False):
-    """The gzipped tiles of one block: [(zoom, x, y, bytes, vertices, triangles)] (tiles with data only).
-    task: (zoom, x0, y0, x1, y1, the block's Piece, the tiles written at zoom + 1 under the block)."""
-    zoom, x0, y0, x1, y1, piece, below = task
+    """One block's tiles: (zoom, [(zoom, x, y, gzipped bytes, vertices, triangles)] of the tiles with data,
+    the level's triangles the block owns (Piece.owned), the extent of those it read or None).
+    task: (zoom, x0, y0, x1, y1, Source, level, the tiles written at zoom + 1 under the block)."""
+    zoom, x0, y0, x1, y1, source, level, below = task
+    rect = tile_rectangle(zoom, x0, y0)[:2] + tile_rectangle(zoom, x1, y1)[2:]
+    piece = Piece(source, level, rect)
     out = []
+    if piece.empty:
+        return zoom, out, 0, None
     for y in range(y0, y1 + 1):
         for x in range(x0, x1 + 1):
             if is_cancelled():
@@ -519,7 +675,7 @@ def make_block(task, is_cancelled=lambda: False):
             metadata = {"available": [ranges(children)] if children else []}
             data = encode_tile(rect, *mesh, metadata)
             out.append((zoom, x, y, gzip.compress(data, compresslevel=6, mtime=0), len(mesh[0]), len(mesh[4])))
-    return out
+    return zoom, out, piece.owned(zoom, x0, y0, x1, y1), piece.extent()
 
 
 def layer_json(name, zooms, written, bounds):
@@ -549,9 +705,10 @@ def write_terrain(hierarchy_path, outdir, workers=1, progress=None, is_cancelled
     among them), vertices, triangles, empty (the empty root tiles written).
 
     workers: processes on this machine (0: one per core); scheduler: the address of a dask.distributed
-    scheduler whose workers make the blocks instead (workers is then ignored). The blocks carry their
-    pieces of the level, so the cluster's workers need aht's code but not the GeoPackage; the files are
-    written here, with the same bytes either way."""
+    scheduler whose workers make the blocks instead (workers is then ignored). Each block's worker reads
+    its piece of the file through the R*tree, so a cluster's workers need aht's code and the file at
+    the same path (a shared disk), as tiled runs need the DEM; the tiles are written here, with the same
+    bytes every way."""
     log = log or (lambda message: None)
     progress = progress or (lambda fraction: None)
     workers = check_workers(workers)
@@ -561,17 +718,15 @@ def write_terrain(hierarchy_path, outdir, workers=1, progress=None, is_cancelled
     hierarchy_path = os.path.abspath(os.fspath(hierarchy_path))
     outdir = os.path.abspath(os.fspath(outdir))
     _check_outdir(outdir)
-    prep = Prepared(open_hierarchy(hierarchy_path))
-    zooms = zoom_levels(prep.bounds)
+    source, levels_bounds, extents = _open(hierarchy_path)
+    zooms = zoom_levels(levels_bounds)
     log(f"zooms 0-{len(zooms) - 1}: " + ", ".join(
-        f"{z}: level {k} ({prep.bounds[k - 1]:g} m <= {zoom_error(z):.4g} m)" if prep.bounds[k - 1] <= zoom_error(z)
-        else f"{z}: level {k}" for z, k in enumerate(zooms)))
+        f"{z}: level {k} ({levels_bounds[k - 1]:g} m <= {zoom_error(z):.4g} m)"
+        if levels_bounds[k - 1] <= zoom_error(z) else f"{z}: level {k}" for z, k in enumerate(zooms)))
     log(DATUM_NOTE)
-    blocks = _plan(prep, zooms)
-    g = prep.levels[-1]
-    bounds = (g.lo_lon.min(), g.lo_lat.min(), g.hi_lon.max(), g.hi_lat.max())
+    blocks = _plan(extents, zooms)
     part = tempfile.mkdtemp(prefix=".aht-terrain-", dir=os.path.dirname(outdir))
-    written, done = [], [0]
+    written, done, owned, bounds = [], [0], [0] * len(zooms), []
     figures = {"zooms": zooms, "tiles": [0] * len(zooms), "vertices": 0, "triangles": 0, "empty": []}
 
     def write(zoom, x, y, data, vertices, triangles):
@@ -585,20 +740,23 @@ def write_terrain(hierarchy_path, outdir, workers=1, progress=None, is_cancelled
         figures["triangles"] += triangles
 
     def on_result(result):
-        for tile in result:
+        zoom, tiles, mine, extent = result
+        for tile in tiles:
             write(*tile)
+        owned[zoom] += mine
+        if extent is not None and zoom == len(zooms) - 1:
+            bounds.append(extent)
         done[0] += 1
         progress(done[0] / max(1, len(blocks)))
 
     def zoom_tasks(zoom):
-        """The zoom's blocks, each with its piece of the level (made here: the workers read no file) and
-        the tiles written under it one zoom down (for the metadata: the finer zooms are made first)."""
+        """The zoom's blocks, each with the tiles written under it one zoom down (for the metadata: the
+        finer zooms are made first)."""
         below = {(x, y) for (z, x, y) in written if z == zoom + 1}
         for z, x0, y0, x1, y1 in blocks:
             if z == zoom:
-                rect = tile_rectangle(z, x0, y0)[:2] + tile_rectangle(z, x1, y1)[2:]
                 mine = frozenset((x, y) for x, y in below if 2 * x0 <= x <= 2 * x1 + 1 and 2 * y0 <= y <= 2 * y1 + 1)
-                yield z, x0, y0, x1, y1, Piece(prep, zooms[z], rect), mine
+                yield z, x0, y0, x1, y1, source, zooms[z], mine
 
     try:
         # The same processes for every zoom; a cluster keeps its own workers.
@@ -606,13 +764,16 @@ def write_terrain(hierarchy_path, outdir, workers=1, progress=None, is_cancelled
             for zoom in reversed(range(len(zooms))):
                 run_tasks(make_block, list(zoom_tasks(zoom)), workers=workers, scheduler=scheduler,
                           is_cancelled=is_cancelled, on_result=on_result, say=log)
+                _check_owned(source, zooms[zoom], owned[zoom])
         # CesiumJS asks for both roots (see above): one without data is written empty.
         for x in [x for x in (0, 1) if (0, x, 0) not in written]:
             figures["empty"].append((0, x, 0))
             write(0, x, 0, gzip.compress(empty_tile(tile_rectangle(0, x, 0)), compresslevel=6, mtime=0), 0, 0)
         name = os.path.splitext(os.path.basename(hierarchy_path))[0]
+        extent = (min(b[0] for b in bounds), min(b[1] for b in bounds), max(b[2] for b in bounds),
+                  max(b[3] for b in bounds))
         with open(os.path.join(part, "layer.json"), "x", encoding="utf-8") as f:
-            json.dump(layer_json(name, zooms, written, bounds), f, indent=1, sort_keys=True)
+            json.dump(layer_json(name, zooms, written, extent), f, indent=1, sort_keys=True)
             f.write("\n")
         _chmod_tree(part)
         if os.path.isdir(outdir):
@@ -622,6 +783,15 @@ def write_terrain(hierarchy_path, outdir, workers=1, progress=None, is_cancelled
         shutil.rmtree(part, ignore_errors=True)
         raise
     return figures
+
+
+def _check_owned(source, level, owned):
+    """Each triangle of the level is owned by one block of each zoom that uses it, found there through
+    the R*tree: fewer found is an R*tree that misses boxes, or boxes that are not their triangles'."""
+    n = source.levels[level - 1][1]
+    if owned != n:
+        raise InputError(f"{source.path}: rtree_level_{level}_geom: expected the boxes of level {level}'s "
+                         f"{n} triangles where their points are, found {owned} of them there")
 
 
 def _check_outdir(outdir):

@@ -140,3 +140,66 @@ def test_the_checker_sees_a_mesh_or_a_tin_other_than_the_file_says(original, tmp
     with pytest.raises(AssertionError, match="not on one grid"):
         hostile.check_sample(off, tmp_path / "sampled.gpkg", 4)
     assert np.isfinite(area)
+
+
+# The terrain export reads the file its own way (each worker its piece, through the R*tree, checked as
+# read): the same cases, and what it must be told where it reads the tampered value.
+TERRAIN_REFUSED = {
+    "header crs not WKT": "header.crs: expected the WKT of a CRS",
+    "header crs empty (no CRS)": "hierarchy: expected a CRS to place it on the globe",
+    "header a view over an endless recursive query": "header: expected a table, got a view",
+    "points a view of 3e9 rows": "points: expected a table, got none or a view",
+    "points.geom NULL": "points.geom of fid 8: expected a geometry blob, got NULL",
+    "points geom truncated": "points.geom of point",
+    "points one row missing": "points: expected a row of fid 8",
+    "level_1 v1 99999": "level_1.v1..v3: expected the points of the level, 1..105, got 99999",
+    "level_2 nbr1 its own tri_id": "level_2.nbr1..nbr3, rtree_level_2_geom: expected each triangle's neighbours",
+    "level_2 v1 another vertex of the level": "expected each triangle's neighbours around it",
+    "level_2 tri_id duplicated": "level_2.tri_id: expected 179..627, its fid",
+    "level_2 one row missing": "rtree_level_2_geom: expected the fids of level_2's rows, got 1 that are none",
+    "levels n_triangles one more (level 2)": "rtree_level_2_geom: expected a box for each of level 2's 450",
+    "level_3 a virtual table": "level_3: expected a table, got none or a view",
+}
+TERRAIN_ACCEPTED = ("level_2.max_error text", "level_2.split unknown", "points geom big-endian (valid)",
+                    "points geom x moved by a post (and col not)", "points row changed by one")
+
+
+@pytest.mark.parametrize("name", list(hostile.cases()))
+def test_terrain_refuses_a_tampered_file_in_one_line_or_writes_what_the_checker_accepts(original, tmp_path, name):
+    from core import InputError
+    from core.tools.terrain import write_terrain
+
+    tampered = hostile.tamper(original[0], name, tmp_path)
+    out = tmp_path / "tiles"
+    with at_most(120):
+        try:
+            write_terrain(tampered, out, workers=1)
+        except InputError as e:
+            message = str(e)
+            assert "\n" not in message and "unexpected" not in message, message
+            assert name not in TERRAIN_ACCEPTED, message
+            assert TERRAIN_REFUSED.get(name, "") in message, message
+            assert {p.name for p in tmp_path.iterdir()} == {"tampered.gpkg"}
+            return
+    assert name not in TERRAIN_REFUSED
+    hostile.check_terrain(tampered, out)
+
+
+def test_the_checker_sees_a_pyramid_other_than_the_file_says(original, tmp_path):
+    from core.tools.terrain import write_terrain
+
+    path = original[0]
+    out = tmp_path / "tiles"
+    write_terrain(path, out, workers=1)
+    hostile.check_terrain(path, out)
+    smaller = hostile.tamper(path, "untouched (the original)", tmp_path)
+    con = sqlite3.connect(smaller)
+    con.execute("DELETE FROM level_4 WHERE fid = (SELECT max(fid) FROM level_4)")
+    con.commit()
+    con.close()
+    with pytest.raises(AssertionError, match="terrain: the finest zoom covers"):
+        hostile.check_terrain(smaller, out)
+    tile = sorted(out.glob("*/*/*.terrain"))[-1]
+    tile.unlink()
+    with pytest.raises(AssertionError, match="terrain: layer.json lists"):
+        hostile.check_terrain(path, out)

@@ -15,6 +15,7 @@ import io
 import json
 import math
 import os
+import sqlite3
 import struct
 import subprocess
 import sys
@@ -477,3 +478,126 @@ def test_a_projected_hierarchy_is_transformed_to_degrees_with_seamless_tiles(qmt
         assert dlon.min() >= lon.min() - q and dlon.max() <= lon.max() + q
         assert dlat.min() >= lat.min() - q and dlat.max() <= lat.max() + q
     assert shared_edges(decoded) >= 40
+
+
+def whole_level_piece(stored, level, rect):
+    """What a Piece must hold, made from the whole level read by the file's full reader: the triangles
+    whose boxes in degrees meet `rect`, counter-clockwise, normals summed over the whole level."""
+    import pyproj
+
+    lv = stored.hierarchy.levels[level - 1]
+    source = pyproj.CRS.from_wkt(stored.crs_wkt)
+    if source.equals(pyproj.CRS.from_epsg(4326), ignore_axis_order=True):
+        lon, lat = stored.point_x.copy(), stored.point_y.copy()
+    else:
+        lon, lat = (np.asarray(v) for v in pyproj.Transformer.from_crs(source, "EPSG:4326", always_xy=True)
+                    .transform(stored.point_x, stored.point_y))
+    t = lv.triangles.astype(np.int64)
+    nb = lv.neighbours.astype(np.int64).copy()
+    tl, ta = lon[t], lat[t]
+    flip = (tl[:, 1] - tl[:, 0]) * (ta[:, 2] - ta[:, 0]) - (tl[:, 2] - tl[:, 0]) * (ta[:, 1] - ta[:, 0]) < 0
+    t[flip], nb[flip] = t[flip][:, [0, 2, 1]], nb[flip][:, [2, 1, 0]]
+    p = terrain.ecef(lon, lat, stored.hierarchy.point_z)[t]
+    face = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    vertex = np.zeros((len(lon), 3))
+    for k in range(3):
+        np.add.at(vertex, t[:, k], face)
+    own = np.arange(len(t))[:, None]
+    lo, hi = np.where(nb >= 0, np.minimum(own, nb), own), np.where(nb >= 0, np.maximum(own, nb), own)
+    edge = np.where((nb >= 0)[..., None], face[lo] + face[hi], face[own])
+    w, s, e, n = rect
+    ids = np.flatnonzero((tl.max(1) >= w) & (tl.min(1) <= e) & (ta.max(1) >= s) & (ta.min(1) <= n))
+    points, local = np.unique(t[ids], return_inverse=True)
+    return {"triangles": local.reshape(-1, 3), "face": face[ids], "edge_normal": edge[ids],
+            "vertex_normal": vertex[points], "lonlatz": np.column_stack([lon, lat, stored.hierarchy.point_z])[points]}
+
+
+@pytest.mark.parametrize("projected", [False, True], ids=["degrees", "UTM"])
+def test_a_worker_reads_its_piece_through_the_r_tree_as_the_whole_level_has_it(hierarchy, tmp_path, projected):
+    """Each block's worker reads its rectangle of the level and the ring of triangles around it through
+    the R*tree, not the level: its piece, normals too, is bit for bit what the whole level gives."""
+    gpkg = hierarchy
+    if projected:
+        utm = tmp_path / "utm.tif"
+        gdal.Warp(str(utm), str(SAMPLE), dstSRS="EPSG:32619", xRes=90, yRes=90, dstNodata=-32768,
+                  outputType=gdal.GDT_Int16)
+        gpkg = build(utm, tmp_path / "utm.gpkg")
+    stored = open_hierarchy(gpkg)
+    source, _, extents = terrain._open(str(gpkg))
+    for level in range(1, 5):
+        w, s, e, n = extents[level - 1]
+        for rect in ((w, s, (w + e) / 2, (s + n) / 2), ((w + e) / 2, (s + n) / 2, e, n),
+                     (w + (e - w) / 3, s + (n - s) / 3, w + (e - w) / 2.5, s + (n - s) / 2.5)):
+            piece, expected = terrain.Piece(source, level, rect), whole_level_piece(stored, level, rect)
+            assert 0 < len(piece.triangles) < stored.hierarchy.levels[level - 1].n_triangles
+            for name, value in expected.items():
+                assert np.array_equal(getattr(piece, name), value), (level, rect, name)
+
+
+def damaged(hierarchy, tmp_path, *statements):
+    path = tmp_path / "damaged.gpkg"
+    path.write_bytes(Path(hierarchy).read_bytes())
+    con = sqlite3.connect(path)
+    # The R*tree's triggers call SpatiaLite's functions on every change of a geometry.
+    for (trigger,) in con.execute("SELECT name FROM sqlite_master WHERE type = 'trigger'").fetchall():
+        con.execute(f'DROP TRIGGER "{trigger}"')
+    for statement in statements:
+        con.execute(statement)
+    con.commit()
+    con.close()
+    return path
+
+
+MOVED = 683 + 2029 + 5027 + 101  # the fid of a triangle of level 4 (the sample's levels hold 683, 2029, 5027, 11405)
+
+
+@pytest.mark.parametrize("statements, message", [
+    (["DELETE FROM rtree_level_3_geom WHERE id = (SELECT min(id) FROM rtree_level_3_geom)"],
+     "rtree_level_3_geom: expected a box for each of level 3's 5027 triangles, got 5026"),
+    (["UPDATE rtree_level_4_geom SET minx = minx + 0.5, maxx = maxx + 0.5 WHERE id = "
+      "(SELECT id FROM rtree_level_4_geom ORDER BY id LIMIT 1 OFFSET 100)"],
+     "level_4.nbr1..nbr3, rtree_level_4_geom: expected each triangle's neighbours around it"),
+    # Its neighbours told it is none of theirs (a border made), which no piece can see: the owned count does.
+    ([f"UPDATE level_4 SET nbr{k} = NULL WHERE nbr{k} = {MOVED}" for k in (1, 2, 3)]
+     + [f"UPDATE level_4 SET nbr1 = NULL, nbr2 = NULL, nbr3 = NULL WHERE fid = {MOVED}",
+        f"UPDATE rtree_level_4_geom SET minx = minx - 0.5, maxx = maxx - 0.5 WHERE id = {MOVED}"],
+     "rtree_level_4_geom: expected the boxes of level 4's 11405 triangles where their points are, found 11404"),
+    (["UPDATE level_4 SET nbr1 = (SELECT min(fid) FROM level_4) WHERE fid = (SELECT max(fid) FROM level_4)"],
+     "level_4.nbr1..nbr3, rtree_level_4_geom: expected each triangle's neighbours around it"),
+    (["DROP TABLE rtree_level_2_geom", "CREATE TABLE rtree_level_2_geom (id, minx, maxx, miny, maxy)"],
+     "rtree_level_2_geom: expected the GeoPackage R\\*tree of level_2 \\(its spatial index\\), got 'CREATE TABLE"),
+    (["DROP TABLE rtree_level_2_geom"], "rtree_level_2_geom: expected the GeoPackage R\\*tree of level_2"),
+    (["UPDATE level_4 SET v1 = 99999 WHERE fid = (SELECT min(fid) FROM level_4) + 7"],
+     "level_4.v1..v3: expected the points of the level, 1..5788, got 99999"),
+    (["UPDATE level_4 SET tri_id = tri_id + 1 WHERE fid = (SELECT min(fid) FROM level_4) + 7"],
+     "level_4.tri_id: expected"),
+    (["UPDATE level_4 SET nbr2 = 'garbage' WHERE fid = (SELECT min(fid) FROM level_4) + 7"],
+     "level_4: expected integers in tri_id, v1..v3 and nbr1..nbr3, got 'garbage'"),
+    (["DELETE FROM points WHERE fid = 5"], "points: expected a row of fid 5"),
+], ids=["a box missing", "a box moved", "a box moved, its neighbours told", "a far neighbour", "a plain table",
+        "no R*tree", "a corner out of range", "a tri_id not its fid", "a neighbour as text", "a point missing"])
+def test_a_damaged_file_is_refused_in_one_line_with_nothing_written(hierarchy, tmp_path, statements, message):
+    """What the workers read is checked as the whole-file reader checks it; an R*tree that misses a
+    triangle, or holds a box where its triangle is not, is caught by the blocks' owned counts."""
+    gpkg = damaged(hierarchy, tmp_path, *statements)
+    out = tmp_path / "tiles"
+    with pytest.raises(InputError, match=message) as caught:
+        terrain.write_terrain(gpkg, out, workers=1)
+    assert "\n" not in str(caught.value) and str(gpkg) in str(caught.value)
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["damaged.gpkg"]
+
+
+def test_the_benchmarks_decoder_reads_what_quantized_mesh_tile_reads(pyramid, decoded):
+    """bench/terrain.py decodes the tiles itself (quantized-mesh-tile is too slow for the Borneo strip's
+    4,980): on every tile of the sample, the same vertices and triangles as quantized-mesh-tile's."""
+    from bench import terrain as bench_terrain
+
+    out, _ = pyramid
+    for (z, x, y), (t, lon, lat, h, _) in decoded.items():
+        data = (Path(out) / str(z) / str(x) / f"{y}.terrain").read_bytes()
+        b_lon, b_lat, b_h, b_tri = bench_terrain.decode(data, terrain.tile_rectangle(z, x, y))
+        assert np.array_equal(b_tri.ravel(), np.array(t.indices)), (z, x, y)
+        for ours, theirs in ((b_lon, lon), (b_lat, lat), (b_h, h)):
+            assert np.allclose(ours, theirs, rtol=0, atol=1e-9), (z, x, y)
+    worst = bench_terrain.worst_errors(SAMPLE, out)
+    assert sorted(worst) == list(range(7, 13)) and 10 <= worst[12] <= 10.1 and 20 <= worst[11] <= 20.2

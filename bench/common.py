@@ -4,6 +4,7 @@ import functools
 import math
 import os
 import statistics
+import tempfile
 import time
 import types
 
@@ -31,6 +32,20 @@ OPTIONS = {  # the paper's options 1-4
     3: dict(significance="tolerance", centre="usual"),
     4: dict(significance="percent", centre="usual"),
 }
+
+
+class Printed(list):
+    """A benchmark's lines: each printed as it comes, all kept (for docs/benchmarks.md)."""
+
+    def __call__(self, line=""):
+        print(line, flush=True)
+        self.append(line)
+
+
+def work_folder():
+    """A temporary folder under build/ for a benchmark's files, gone with the block."""
+    os.makedirs(os.path.join(REPO, "build"), exist_ok=True)
+    return tempfile.TemporaryDirectory(dir=os.path.join(REPO, "build"))
 
 
 @functools.lru_cache(maxsize=None)

@@ -20,7 +20,7 @@ from osgeo import gdal
 
 from core import build_hierarchy, read_dem, write_geopackage
 
-from . import anchors, end_to_end, lean, paper_tables, search, speed, tiles as tiles_bench
+from . import anchors, end_to_end, lean, paper_tables, search, speed, terrain as terrain_bench, tiles as tiles_bench
 from .common import DEM, WINDOWS, growth_exponent, median_time, window
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -35,9 +35,14 @@ def main(argv=None):
     parser.add_argument("--repeat", type=int, default=3, help="runs per timing; the median is reported")
     parser.add_argument("--no-anchors", action="store_true",
                         help="leave out every comparison with pydelatin and pymartini (not installed)")
+    parser.add_argument("--only", help="these sections alone, into build/bench-only unless --out: any of "
+                        + ", ".join(SECTIONS))
     args = parser.parse_args(argv)
     smoke = args.smoke
-    out = args.out or os.path.join(REPO, "build/bench-smoke" if smoke else "docs")
+    only = set(args.only.split(",")) if args.only else set(SECTIONS)
+    if only - set(SECTIONS):
+        sys.exit(f"bench: --only: expected sections among {', '.join(SECTIONS)}, got {', '.join(only - set(SECTIONS))}")
+    out = args.out or os.path.join(REPO, "build/bench-smoke" if smoke else "build/bench-only" if args.only else "docs")
     repeat = 1 if smoke else args.repeat
     os.makedirs(out, exist_ok=True)
     with_anchors = not args.no_anchors
@@ -46,19 +51,26 @@ def main(argv=None):
                  "or pass --no-anchors")
     # The runs' files (hundreds of MB) go with the folder, whatever happens.
     with tempfile.TemporaryDirectory(prefix="aht-bench-") as work:
-        measure(out, smoke, repeat, with_anchors, work)
+        measure(out, smoke, repeat, with_anchors, work, only)
 
 
-def measure(out, smoke, repeat, with_anchors, work):
-    """Every section of benchmarks.md, written into `out`; the runs' files into `work`."""
+# The sections of benchmarks.md, in order (plots draws from lean, anchors, speed and growth).
+SECTIONS = ("paper", "whole", "lean", "anchors", "speed", "growth", "large", "search", "writer", "tiles",
+            "terrain", "plots")
+
+
+def measure(out, smoke, repeat, with_anchors, work, only=frozenset(SECTIONS)):
+    """The sections `only` of benchmarks.md, written into `out`; the runs' files into `work`."""
     started = time.time()
     doc = Document(smoke, repeat, with_anchors)
 
-    say("paper tables on the four windows")
-    doc.paper_tables(paper_tables.windows())
+    if "paper" in only:
+        say("paper tables on the four windows")
+        doc.paper_tables(paper_tables.windows())
     tiles = ["pysheds_dem.tif"] if smoke else [WINDOWS[t][0] for t in WINDOWS]
-    say(f"paper measures on whole tiles {tiles}")
-    doc.whole_tiles(paper_tables.whole_tiles(tiles))
+    if "whole" in only:
+        say(f"paper measures on whole tiles {tiles}")
+        doc.whole_tiles(paper_tables.whole_tiles(tiles))
     scale_size = 150 if smoke else None
     scale_name = f"{os.path.basename(SCALE_DEM)}" + (f" (top-left {scale_size}^2 crop)" if smoke else "")
     z, valid, spacing = window(SCALE_DEM, 0, 0, scale_size)
@@ -67,24 +79,29 @@ def measure(out, smoke, repeat, with_anchors, work):
         scale_path = os.path.join(work, "crop.tif")
         gdal.Translate(scale_path, SCALE_DEM, srcWin=[0, 0, scale_size, scale_size])
     if with_anchors:
-        against_anchors(doc, smoke, repeat, scale_path, scale_name, (z, valid, spacing), work)
+        against_anchors(doc, smoke, repeat, scale_path, scale_name, (z, valid, spacing), work, only)
     else:
         doc.add("## Beside pydelatin and pymartini", "", "Left out: they could not be installed from PyPI.", "")
 
-    say("heights at points: tree descent, STRtree, GDAL")
-    doc.search(search.heights(scale_path, SCALE_SERIES, 20_000 if smoke else 1_000_000, repeat))
-
-    say("writer throughput")
-    doc.writer(writer_ratio(scale_path, (80, 40, 20, 10), repeat, work))
-
-    if smoke:
+    if "search" in only:
+        say("heights at points: tree descent, STRtree, GDAL")
+        doc.search(search.heights(scale_path, SCALE_SERIES, 20_000 if smoke else 1_000_000, repeat))
+    if "writer" in only:
+        say("writer throughput")
+        doc.writer(writer_ratio(scale_path, (80, 40, 20, 10), repeat, work))
+    if "tiles" in only and smoke:
         doc.add("## Tiles: the Borneo strip", "", "Left out of the smoke run (minutes of work).", "")
-    else:
+    elif "tiles" in only:
         say("tiles: the Borneo strip, 1 and 2 workers and a LocalCluster")
         doc.tiles(tiles_bench.measure())
-
-    say("plots")
-    doc.plots(out, z, valid, spacing, scale_name)
+    if "terrain" in only and smoke:
+        doc.add("## Cesium terrain", "", "Left out of the smoke run (minutes of work).", "")
+    elif "terrain" in only:
+        say("Cesium terrain: N44W072 and the Borneo strip, 1 and 2 workers")
+        doc.terrain(terrain_bench.measure())
+    if "plots" in only:
+        say("plots")
+        doc.plots(out, z, valid, spacing, scale_name)
     doc.footer(time.time() - started)
     path = os.path.join(out, "benchmarks.md")
     with open(path, "w", encoding="utf-8") as f:
@@ -92,33 +109,47 @@ def measure(out, smoke, repeat, with_anchors, work):
     say(f"wrote {path}")
 
 
-def against_anchors(doc, smoke, repeat, scale_path, scale_name, scale, work):
+def against_anchors(doc, smoke, repeat, scale_path, scale_name, scale, work, only):
     """Everything measured beside pydelatin and pymartini."""
-    lean_tiles = ["pysheds_dem.tif"] if smoke else list(lean.TILES)
-    say(f"lean levels against pydelatin on {lean_tiles}")
-    doc.lean(lean.tiles(lean_tiles, lean.SERIES))
-    say("modern anchors")
-    rows = []
-    for terrain, (name, r, c, _) in WINDOWS.items():
-        rows += anchors.compare(f"{terrain} window", *window(name, r, c, 75), (80, 40, 20, 10), repeat)
-    rows += anchors.compare(scale_name, *scale, SCALE_SERIES, repeat)
-    doc.anchors(rows)
-
-    say("speed against pydelatin")
-    measured = speed.engine_against_delatin(scale_path, SCALE_SERIES, repeat)
-    say("end to end: the CLI and qgis_process")
-    runs = {"cli": end_to_end.cli(scale_path, SCALE_SERIES, repeat, work),
-            "cli_workers": end_to_end.cli(scale_path, SCALE_SERIES, repeat, work, workers=2),
-            "qgis": end_to_end.qgis_process(scale_path, SCALE_SERIES, repeat, work),
-            "before_bytes": None if smoke else end_to_end.BEFORE_BYTES}
-    doc.speed(measured, speed.peak_memory(scale_path, SCALE_SERIES), runs)
-    say("growth")
-    sizes = (50, 100, 150) if smoke else (150, 300, 600, 1201)
-    doc.growth(speed.growth(SCALE_DEM, sizes, SCALE_SERIES, repeat))
-    if not smoke:
+    if "lean" in only:
+        lean_tiles = ["pysheds_dem.tif"] if smoke else list(lean.TILES)
+        say(f"lean levels against pydelatin on {lean_tiles}")
+        doc.lean(lean.tiles(lean_tiles, lean.SERIES))
+    if "anchors" in only:
+        say("modern anchors")
+        rows = []
+        for terrain, (name, r, c, _) in WINDOWS.items():
+            rows += anchors.compare(f"{terrain} window", *window(name, r, c, 75), (80, 40, 20, 10), repeat)
+        rows += anchors.compare(scale_name, *scale, SCALE_SERIES, repeat)
+        doc.anchors(rows)
+    if "speed" in only:
+        speed_and_end_to_end(doc, smoke, repeat, scale_path, work)
+    if "growth" in only:
+        say("growth")
+        sizes = (50, 100, 150) if smoke else (150, 300, 600, 1201)
+        doc.growth(speed.growth(SCALE_DEM, sizes, SCALE_SERIES, repeat))
+    if "large" in only and not smoke:
         say("Borneo mosaic")
         vrt = speed.mosaic(os.path.join(DEM, "borneo"), os.path.join(work, "borneo.vrt"))
         doc.large(speed.large(vrt, SCALE_SERIES, repeat))
+
+
+def speed_and_end_to_end(doc, smoke, repeat, scale_path, work):
+    say("speed against pydelatin")
+    measured = speed.engine_against_delatin(scale_path, SCALE_SERIES, repeat)
+    say("end to end: the CLI and qgis_process")
+    numpy_path = {"AHT_NUMBA": "0"}
+    runs = {"cli": end_to_end.cli(scale_path, SCALE_SERIES, repeat, work),
+            "cli_numpy": end_to_end.cli(scale_path, SCALE_SERIES, repeat, work, env=numpy_path),
+            # Compiling the kernels takes 7 s or more: left out of the smoke run.
+            "cli_cache": None if smoke else end_to_end.cli_empty_cache(scale_path, SCALE_SERIES, work),
+            "cli_workers": end_to_end.cli(scale_path, SCALE_SERIES, repeat, work, workers=2),
+            # Its first run in the new profile apart (the kernels compiled there); not on the smoke crop's numpy.
+            "qgis": end_to_end.qgis_process(scale_path, SCALE_SERIES, repeat, work, first_run=not smoke),
+            "qgis_numpy": end_to_end.qgis_process(scale_path, SCALE_SERIES, repeat, work, env=numpy_path,
+                                                  startup=False),
+            "before_bytes": None if smoke else end_to_end.BEFORE_BYTES}
+    doc.speed(measured, speed.peak_memory(scale_path, SCALE_SERIES), runs)
 
 
 def say(message):
@@ -323,6 +354,8 @@ class Document:
                  f"and writing {1 - s['engine_s'] / s['whole_run_s']:.0%}.", "",
                  *self._end_to_end_memory(runs),
                  *self._paths_line(s),
+                 *self._numpy_path_line(s, None if self.smoke else speed.BEFORE_NUMBA_RATIO),
+                 *self._runs_paths_line(runs),
                  f"A cancel is answered within {s['cancel_gap_s']:.2f} s: the widest gap between two of the "
                  "engine's is_cancelled() calls in those runs (target: under a second).", "",
                  f"Peak resident memory of a fresh process reading the DEM and building the hierarchy: "
@@ -348,29 +381,78 @@ class Document:
                 f"**{ratio:.2f}x** faster (target: at least 3x: {lean.met(ratio >= 3)}).", ""]
 
     @staticmethod
+    def _numpy_path_line(s, before):
+        """The numpy path no slower than before numba (issue 32): its engine / pydelatin ratio in this
+        run against the last bench's before numba (a ratio: machines differ); None: not compared."""
+        numpy_s = s["engine_s"] if s["engine_numpy_s"] is None else s["engine_numpy_s"]
+        ratio = numpy_s / s["delatin_s"]
+        line = (f"The numpy path against the last bench before numba: the engine on the numpy path took "
+                f"{ratio:.2f} times pydelatin's time in this run")
+        if before is None:
+            return [line + " (the figure before numba is the whole N44W072's: not compared on this crop).", ""]
+        return [line + f", {before:.1f} times before (target: no slower, within 5 %, the run-to-run spread: at "
+                f"most {before * speed.SPREAD:.2f}: {lean.met(ratio <= before * speed.SPREAD)}).", ""]
+
+    @staticmethod
+    def _runs_paths_line(runs):
+        """The engine's path in each end-to-end run, as the run's log says."""
+        named = [("the CLI", runs["cli"]), ("the CLI with `AHT_NUMBA=0`", runs["cli_numpy"])]
+        if runs["cli_cache"]:
+            named += [("the CLI with an empty cache", runs["cli_cache"]["empty"]),
+                      ("its next run", runs["cli_cache"]["warm"])]
+        if runs["qgis"]:
+            named += [("qgis_process", runs["qgis"]), ("qgis_process with `AHT_NUMBA=0`", runs["qgis_numpy"])]
+        return ["The engine's path in each run, as its log says: "
+                + "; ".join(f"{name}, {run['engine']}" for name, run in named) + ".", ""]
+
+    @staticmethod
     def _end_to_end_rows(s, runs):
-        cli, qgis = runs["cli"], runs["qgis"]
-        ratio = cli["seconds"] / s["delatin_s"]
-        rows = [f"| CLI `python3 -m core`, start to exit | {fmt(cli['seconds'], 2)} | {fmt(ratio, 1)} "
-                f"(target: at most 8: {lean.met(ratio <= 8)}) |"]
+        cli, qgis, cache = runs["cli"], runs["qgis"], runs["cli_cache"]
+
+        def row(measure, seconds, target=None):
+            ratio = seconds / s["delatin_s"]
+            judged = "" if target is None else f" (target: at most {target}: {lean.met(ratio <= target)})"
+            return f"| {measure} | {fmt(seconds, 2)} | {fmt(ratio, 1)}{judged} |"
+
         two = runs["cli_workers"]
-        rows.append(f"| the same with `--workers 2` (the rows bound by two worker processes; peak "
-                    f"memory {two['peak_mb']:.0f} MB summed over all its processes) | {fmt(two['seconds'], 2)} | "
-                    f"{fmt(two['seconds'] / s['delatin_s'], 1)} |")
+        rows = [row("CLI `python3 -m core`, start to exit", cli["seconds"], 6),
+                row(f"the same with `--workers 2` (the rows bound by two worker processes; peak memory "
+                    f"{two['peak_mb']:.0f} MB summed over all its processes)", two["seconds"]),
+                row("the CLI on the numpy path (`AHT_NUMBA=0`)", runs["cli_numpy"]["seconds"])]
+        if cache:
+            rows += [row("the CLI's first run with an empty numba cache (`NUMBA_CACHE_DIR` a new folder: the kernels "
+                         "compiled; one run)", cache["empty"]["seconds"]),
+                     row("its next run, with that cache (one run)", cache["warm"]["seconds"])]
+        else:
+            rows.append("| the CLI's first run with an empty numba cache | left out of the smoke run (compiling the "
+                        "kernels takes 7 s or more) | |")
         if qgis:
-            ratio = qgis["seconds"] / s["delatin_s"]
-            rows.append(f"| `qgis_process run aht:hierarchicaltin`, start to exit (QGIS's own start-up with the "
-                        f"plugin: {qgis['startup_s']:.1f} s) | {fmt(qgis['seconds'], 2)} | {fmt(ratio, 1)} "
-                        f"(target: at most 10: {lean.met(ratio <= 10)}) |")
+            rows += [row("`qgis_process run aht:hierarchicaltin`, start to exit (QGIS's own start-up with the "
+                         f"plugin: {qgis['startup_s']:.1f} s)", qgis["seconds"], 8),
+                     row("qgis_process on the numpy path (`AHT_NUMBA=0`)", runs["qgis_numpy"]["seconds"])]
+            if qgis["first_s"] is not None:
+                rows.append(row("qgis_process's first run in its new profile (the kernels compiled into the "
+                                "profile's cache; one run, before those above)", qgis["first_s"]))
         return rows
 
     @staticmethod
     def _end_to_end_memory(runs):
         cli, qgis = runs["cli"], runs["qgis"]
-        lines = [f"Peak resident memory, start to exit: the CLI {cli['peak_mb']:.0f} MB (target: at most 350 MB: "
-                 f"{lean.met(cli['peak_mb'] <= 350)})"
-                 + (f", qgis_process {qgis['peak_mb']:.0f} MB (target: at most 500 MB: "
-                    f"{lean.met(qgis['peak_mb'] <= 500)})" if qgis else ", qgis_process not installed") + "."]
+        line = (f"Peak resident memory, start to exit: the CLI {cli['peak_mb']:.0f} MB (target: at most 450 MB: "
+                f"{lean.met(cli['peak_mb'] <= 450)}; {runs['cli_numpy']['peak_mb']:.0f} MB on the numpy path)")
+        if qgis:
+            line += (f", qgis_process {qgis['peak_mb']:.0f} MB (target: at most 600 MB: "
+                     f"{lean.met(qgis['peak_mb'] <= 600)}; {runs['qgis_numpy']['peak_mb']:.0f} MB on the numpy path)")
+        else:
+            line += ", qgis_process not installed"
+        firsts = []
+        if runs["cli_cache"]:
+            firsts.append(f"the CLI's run with an empty cache {runs['cli_cache']['empty']['peak_mb']:.0f} MB")
+        if qgis and qgis["first_peak_mb"] is not None:
+            firsts.append(f"qgis_process's first run {qgis['first_peak_mb']:.0f} MB")
+        if firsts:
+            line += "; compiling the kernels: " + ", ".join(firsts)
+        lines = [line + "."]
         size = f"The GeoPackage: {cli['bytes'] / 1e6:.1f} MB for {fmt(cli['rows'])} features"
         if runs["before_bytes"]:
             ratio = cli["bytes"] / runs["before_bytes"]
@@ -379,15 +461,21 @@ class Document:
         return lines + ["", size + ".", ""]
 
     def growth(self, g):
+        both = g["numpy_exponent"] is not None
+        path = g["engine_path"].removeprefix("engine: ")
         self.add(f"**Growth** (top-left crops of N44W072, levels {', '.join(map(str, g['tolerances']))} m, medians "
-                 f"of {g['repeat']} runs):", "",
-                 "| crop | posts | engine s | pydelatin s | finest triangles |", "|---|---|---|---|---|")
+                 f"of {g['repeat']} runs; the engine's path: {path}"
+                 + ("; the numpy path run by run in turn" if both else "") + "):", "",
+                 "| crop | posts | engine s |" + (" numpy path s |" if both else "") + " pydelatin s | "
+                 "finest triangles |", "|---|---|---|" + ("---|" if both else "") + "---|---|")
         for r in g["rows"]:
-            self.add(f"| {r['size']}² | {fmt(r['posts'])} | {fmt(r['engine_s'], 2)} | {fmt(r['delatin_s'], 3)} | "
-                     f"{fmt(r['finest'])} |")
-        self.add("", f"Fitted exponent of time against posts: engine {g['exponent']:.2f}, pydelatin "
-                 f"{g['delatin_exponent']:.2f}; an exact n log n over these sizes would fit {g['nlogn_exponent']:.2f} "
-                 "(the paper claims O(n log n)).", "")
+            numpy = f" {fmt(r['engine_numpy_s'], 2)} |" if both else ""
+            self.add(f"| {r['size']}² | {fmt(r['posts'])} | {fmt(r['engine_s'], 2)} |{numpy} "
+                     f"{fmt(r['delatin_s'], 3)} | {fmt(r['finest'])} |")
+        self.add("", f"Fitted exponent of time against posts: engine {g['exponent']:.2f}"
+                 + (f", on the numpy path {g['numpy_exponent']:.2f}" if both else "")
+                 + f", pydelatin {g['delatin_exponent']:.2f}; an exact n log n over these sizes would fit "
+                 f"{g['nlogn_exponent']:.2f} (the paper claims O(n log n)).", "")
         self.growth_result = g
 
     def large(self, b):
@@ -451,6 +539,15 @@ class Document:
                  "each (the targets are those of issue 14). The CPU line is the whole machine's, from `/proc/stat`: "
                  "time *stolen* is time a core of this virtual machine had work and the hypervisor ran something "
                  "else.", "", "```", *lines, "```", "")
+
+    def terrain(self, lines):
+        self.add("## Cesium terrain", "",
+                 "`bench/terrain.py`: `python3 -m core terrain` on a hierarchy of levels "
+                 f"{'/'.join(map(str, terrain_bench.TOLERANCES))} m, with `--workers 1` and `--workers 2`, "
+                 f"{terrain_bench.PAIRS} runs each in turn, medians shown. Each block of tiles is made by a worker "
+                 "that reads its piece of the level through the R*tree. The worst error is over the valid posts "
+                 "inside the tiles of the zooms whose 16-bit grid is finer than a tenth of the posts' spacing "
+                 "(zooms 7 and finer): each level's bound plus what the grid moves.", "", "```", *lines, "```", "")
 
     def plots(self, out, z, valid, spacing, name):
         from . import plots

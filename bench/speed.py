@@ -15,6 +15,12 @@ from .anchors import delatin_mesh
 from .common import filled, growth_exponent, median_time, nlogn_exponent, window
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# The engine / pydelatin ratio before numba, for the numpy path's target (issue 32: no slower than
+# before): N44W072 at 80/40/20/10/5 m in the last bench before the kernels, docs/benchmarks.md
+# "Speed and memory" (make bench on d5e0bfe, 2026-12-17; git show 9a38689:docs/benchmarks.md):
+# engine 8.17 s, pydelatin 0.72 s, printed as 11.3. Ratios, not seconds: machines and days differ.
+BEFORE_NUMBA_RATIO = 11.3
+SPREAD = 1.05  # the run-to-run spread allowed on that ratio: 5 %
 
 
 def engine_against_delatin(path, tolerances, repeat):
@@ -90,18 +96,23 @@ def peak_memory(path, tolerances):
 
 
 def growth(path, sizes, tolerances, repeat):
-    """Engine time on growing top-left crops, the fitted exponent, and pydelatin's beside it."""
+    """Engine time on growing top-left crops, on both paths (both_paths: the chosen one and numpy,
+    run by run in turn), each one's fitted exponent, and pydelatin's beside them. engine_numpy_s
+    and numpy_exponent are None where the chosen path is numpy."""
     rows = []
     for size in sizes:
         z, valid, spacing = window(path, 0, 0, size)
-        seconds, h = median_time(lambda: build_hierarchy(z, valid, spacing, tolerances), repeat)
+        seconds, numpy_s, h = both_paths(lambda: build_hierarchy(z, valid, spacing, tolerances), repeat)
         delatin, _ = median_time(lambda: delatin_mesh(z, tolerances[-1]), repeat)
-        rows.append({"size": size, "posts": z.size, "engine_s": seconds, "delatin_s": delatin,
-                     "finest": h.levels[-1].n_triangles})
+        rows.append({"size": size, "posts": z.size, "engine_s": seconds, "engine_numpy_s": numpy_s,
+                     "delatin_s": delatin, "finest": h.levels[-1].n_triangles})
     posts = [row["posts"] for row in rows]
+    both = rows[0]["engine_numpy_s"] is not None
     return {"rows": rows, "exponent": growth_exponent(posts, [row["engine_s"] for row in rows]),
+            "numpy_exponent": growth_exponent(posts, [row["engine_numpy_s"] for row in rows]) if both else None,
             "delatin_exponent": growth_exponent(posts, [row["delatin_s"] for row in rows]),
-            "nlogn_exponent": nlogn_exponent(posts), "tolerances": list(tolerances), "repeat": repeat}
+            "nlogn_exponent": nlogn_exponent(posts), "tolerances": list(tolerances), "repeat": repeat,
+            "engine_path": compiled.describe()}
 
 
 def mosaic(folder, out):

@@ -12,9 +12,9 @@ import sqlite3
 import statistics
 import subprocess
 import sys
-import tempfile
 import time
 
+from .common import Printed, work_folder
 from .end_to_end import timed
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -145,14 +145,8 @@ def main(argv=None):
 
 def measure(T=TILE_SIZE, quick=False):
     """The figures, as printed lines (also returned, for docs/benchmarks.md)."""
-    lines = []
-
-    def say(line=""):
-        print(line, flush=True)
-        lines.append(line)
-
-    os.makedirs(os.path.join(REPO, "build"), exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=os.path.join(REPO, "build")) as work:
+    lines = say = Printed()
+    with work_folder() as work:
         n_tiles = 2 if quick else 7
         dem = borneo_vrt(work, n_tiles)
         say(f"Borneo strip, {n_tiles} SRTM3 tiles (1201 x {1200 * n_tiles + 1} posts), "

@@ -55,11 +55,20 @@ def test_beside_pydelatin_and_pymartini(smoke):
     ratio = re.search(r"engine \(build_hierarchy\) \| ([\d.]+) \| ([\d.]+)", text)
     assert ratio and float(ratio.group(1)) > 0
     cli = re.search(r"CLI `python3 -m core`, start to exit \| ([\d.]+) \| ([\d.]+) "
-                    r"\(target: at most 8: (met|NOT met)\)", text)
+                    r"\(target: at most 6: (met|NOT met)\)", text)
     assert cli and float(cli.group(1)) > 0, "the end-to-end CLI row"
     memory = re.search(r"Peak resident memory, start to exit: the CLI (\d+) MB", text)
     assert memory and int(memory.group(1)) > 50, "the CLI's peak memory"
     assert "`qgis_process run aht:hierarchicaltin`, start to exit" in text
+    # Issue 32: both paths end to end and in the growth table, and the numpy path against before numba.
+    assert "| the CLI on the numpy path (`AHT_NUMBA=0`) |" in text
+    assert "| qgis_process on the numpy path (`AHT_NUMBA=0`) |" in text
+    assert "| the CLI's first run with an empty numba cache | left out of the smoke run" in text
+    for run in ("the CLI", "qgis_process"):  # the environment reaches the engine
+        assert f"{run} with `AHT_NUMBA=0`, numpy (AHT_NUMBA=0)" in text, "the path each run's log says"
+    assert "The numpy path against the last bench before numba: the engine on the numpy path took" in text
+    if "| numpy path s |" in text:  # numba is installed
+        assert re.search(r"Fitted exponent of time against posts: engine [\d.-]+, on the numpy path [\d.-]+", text)
     for plot in ("triangles_vs_tolerance.png", "sliver_distribution.png", "time_vs_size.png",
                  "side_by_side_defaults.png", "side_by_side_paper.png"):
         assert os.path.getsize(os.path.join(OUT, plot)) > 10_000, plot

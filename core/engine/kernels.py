@@ -349,3 +349,74 @@ def region_errors(ids, err, arg, N, NE):
             E[x, k], EA[x, k] = (e_nb, a_nb) if take else (e_own, a_own)
         emax[x] = _maximum(err[t, 0], _maximum(_maximum(E[x, 0], E[x, 1]), E[x, 2]))
     return interior, IA, E, EA, emax, nb, ne
+
+
+@jit
+def link_children(ids, kind, rot, sig, EP, CP, V, N, NE, anc, code, slot, base, n_children, split_code, templates,
+                  sib, out):
+    """Mesh.apply's children of the parents `ids` (numbered parent by parent from `base`): their
+    corners, ancestor, code and neighbours, within the parent and across its edges (a split
+    neighbour's children, an unsplit neighbour, whose entry is updated, or the border). Returns the
+    unsplit neighbours updated, in the numpy path's order."""
+    m = len(ids)
+    out_child = np.full((m, 3, 2), -1, np.int64)
+    out_edge = np.zeros((m, 3, 2), np.int64)
+    X = np.empty(7, np.int64)
+    cid = base
+    for i in range(m):
+        k = kind[i]
+        n = n_children[k]
+        if n == 0:
+            continue
+        t, r = ids[i], rot[i]
+        for q in range(3):
+            col = (r + q) % 3
+            X[q], X[3 + q] = V[t, col], EP[i, col]
+        X[6] = CP[i]
+        for c in range(n):
+            child = cid + c
+            for q in range(3):
+                V[child, q] = X[templates[k, c, q]]
+            anc[child] = anc[t]
+            code[child] = split_code[k]
+            for e in range(3):
+                if sib[k, c, e, 0] >= 0:
+                    N[child, e] = cid + sib[k, c, e, 0]
+                    NE[child, e] = sib[k, c, e, 1]
+                else:
+                    edge = (r + out[k, c, e, 0]) % 3
+                    out_child[i, edge, out[k, c, e, 1]] = child
+                    out_edge[i, edge, out[k, c, e, 1]] = e
+        cid += n
+    plain = np.empty(3 * m, np.int64)
+    n_plain = 0
+    for i in range(m):
+        if n_children[kind[i]] == 0:
+            continue
+        t = ids[i]
+        for k in range(3):
+            nb, ne = np.int64(N[t, k]), np.int64(NE[t, k])
+            j = -1  # Mesh.position_in
+            if nb >= 0:
+                at = min(max(np.int64(slot[nb]), 0), m - 1)
+                if ids[at] == nb:
+                    j = at
+            split_nb = j >= 0 and n_children[kind[j]] > 0
+            for h in range(2):
+                child = out_child[i, k, h]
+                if child < 0:
+                    continue
+                # Seen from the other side the edge runs backwards: its halves swap.
+                oh = 1 - h if sig[i, k] else 0
+                if split_nb:
+                    N[child, out_edge[i, k, h]] = out_child[j, ne, oh]
+                    NE[child, out_edge[i, k, h]] = out_edge[j, ne, oh]
+                else:
+                    N[child, out_edge[i, k, h]] = nb
+                    NE[child, out_edge[i, k, h]] = ne
+            if nb >= 0 and not split_nb:
+                N[nb, ne] = out_child[i, k, 0]
+                NE[nb, ne] = out_edge[i, k, 0]
+                plain[n_plain] = nb
+                n_plain += 1
+    return plain[:n_plain]

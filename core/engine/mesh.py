@@ -19,8 +19,10 @@ from . import schedule
 from ..errors import Cancelled, InputError
 from .flips import flip, flip_unmeasured
 from .geometry import orient
-from .patterns import CENTRE, EDGE_CENTRE, LINKS, N_CHILDREN, NONE, SPLIT_CODE, TEMPLATES, row_max
+from .patterns import CENTRE, EDGE_CENTRE, LINKS, N_CHILDREN, NONE, SPLIT_CODE, TEMPLATES, padded_tables, row_max
 from .raster_stats import triangle_stats
+
+_TABLES = padded_tables()  # the patterns as kernels.link_children reads them
 
 
 @dataclass(frozen=True)
@@ -351,9 +353,32 @@ class Mesh:
         self.check_cancel()
         # Children, numbered parent by parent.
         n_children = N_CHILDREN[kind]
-        offset = np.cumsum(n_children) - n_children
         child_ids = self.add_triangles(int(n_children.sum()))
         base = child_ids[0] if len(child_ids) else 0
+        kernels = compiled.kernels()
+        if kernels is not None:
+            plain_nb = kernels.link_children(ids.astype(np.int64), kind, rot, sig, EP, CP, self.V, self.N, self.NE,
+                                             self.anc, self.code, self.slot, base, N_CHILDREN, SPLIT_CODE,
+                                             *_TABLES)
+        else:
+            plain_nb = self._link_children(ids, kind, rot, sig, EP, CP, base)
+
+        self.check_cancel()
+        if self.flips:
+            flip_unmeasured(self, child_ids, same_parent=not self.free)
+        self.measure(child_ids)
+        dead = np.zeros(self.n_tri, bool)
+        dead[ids[splitting]] = True
+        self.live = np.concatenate([self.live[~dead[self.live]], child_ids])
+        return np.unique(np.concatenate([ids[~splitting], plain_nb, child_ids])), child_ids
+
+    def _link_children(self, ids, kind, rot, sig, EP, CP, base):
+        """The numpy path of kernels.link_children: the children's corners, ancestor, code and
+        neighbours; returns the unsplit neighbours whose entries were updated."""
+        splitting = kind != NONE
+        m = len(ids)
+        n_children = N_CHILDREN[kind]
+        offset = np.cumsum(n_children) - n_children
         cols = (rot[:, None] + np.arange(3)) % 3
         ar = np.arange(m)[:, None]
         X = np.concatenate([self.V[ids][ar, cols], EP[ar, cols], CP[:, None]], axis=1)
@@ -402,15 +427,7 @@ class Mesh:
         plain = (nb >= 0) & ~split_nb
         self.N[nb[plain], ne[plain]] = out_child[t[plain], k[plain], 0]
         self.NE[nb[plain], ne[plain]] = out_edge[t[plain], k[plain], 0]
-
-        self.check_cancel()
-        if self.flips:
-            flip_unmeasured(self, child_ids, same_parent=not self.free)
-        self.measure(child_ids)
-        dead = np.zeros(self.n_tri, bool)
-        dead[ids[splitting]] = True
-        self.live = np.concatenate([self.live[~dead[self.live]], child_ids])
-        return np.unique(np.concatenate([ids[~splitting], nb[plain], child_ids])), child_ids
+        return nb[plain]
 
     def snapshot(self, tol, met, passes, created):
         live = self.live

@@ -71,3 +71,15 @@ def kinds(sig, use_c):
 def children(XR, XC, kind):
     tpl = np.array(TEMPLATES[kind])
     return XR[:, tpl], XC[:, tpl]
+
+
+def padded_tables():
+    """TEMPLATES and LINKS as arrays indexed by kind (rows beyond a kind's children -1), for the
+    compiled kernels: (templates (7, 4, 3), siblings (7, 4, 3, 2), parent edges (7, 4, 3, 2))."""
+    templates = np.full((7, 4, 3), -1, np.int64)
+    sib = np.full((7, 4, 3, 2), -1, np.int64)
+    out = np.full((7, 4, 3, 2), -1, np.int64)
+    for kind, tpl in TEMPLATES.items():
+        templates[kind, :len(tpl)] = tpl
+        sib[kind, :len(tpl)], out[kind, :len(tpl)] = LINKS[kind]
+    return templates, sib, out

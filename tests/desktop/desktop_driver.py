@@ -23,7 +23,8 @@ from qgis.core import (Qgis, QgsApplication, QgsLayerTree, QgsProcessing,
 from qgis.PyQt.QtCore import QEventLoop, QObject, QTimer, QUrl, pyqtSlot
 from qgis.PyQt.QtGui import QDesktopServices
 from qgis.PyQt.QtTest import QTest
-from qgis.PyQt.QtWidgets import QApplication, QCheckBox, QDialogButtonBox, QLineEdit, QMessageBox, QToolButton
+from qgis.PyQt.QtWidgets import (QApplication, QCheckBox, QComboBox, QDialogButtonBox, QLineEdit, QMessageBox,
+                                 QToolButton)
 from qgis.utils import iface
 
 SPEC = json.loads(Path(os.environ["AHT_DESKTOP_SPEC"]).read_text(encoding="utf-8"))
@@ -131,9 +132,10 @@ def set_output(output_widget, value):
 
 
 def run_dialog(algorithm_id, values, output_name, output, open_after=None, shot=None, timeout=300,
-               more_outputs=None):
+               more_outputs=None, fill=None):
     """Opens the algorithm's dialog as the toolbox does, fills it in, presses Run and waits for the end;
-    more_outputs: other destinations, {name: value}, left with their "Open output" box as it is."""
+    more_outputs: other destinations, {name: value}, left with their "Open output" box as it is;
+    fill(panel): sets more of the dialog's widgets itself."""
     import processing
     dialog = processing.createAlgorithmDialog(algorithm_id)
     dialog.show()
@@ -142,6 +144,8 @@ def run_dialog(algorithm_id, values, output_name, output, open_after=None, shot=
     context = processing_context()
     for name, value in values.items():
         panel.wrappers[name].setParameterValue(value, context)
+    if fill is not None:
+        fill(panel)
     for name, value in (more_outputs or {}).items():
         set_output(panel.wrappers[name].wrappedWidget(), value)
     output_widget = panel.wrappers[output_name].wrappedWidget()
@@ -316,6 +320,36 @@ def model_final():
     return model_scenario("tin_and_centroids", True)
 
 
+def terrain_dialog():
+    """Export hierarchy as Cesium terrain from its dialog: the hierarchy a loaded level of it, picked in the
+    layer box, the tiles typed in as a new folder."""
+    import processing
+    fresh_project()
+    hierarchy = str(Path(SPEC["work"]) / "terrain_hierarchy.gpkg")
+    processing.run(ALGORITHM, {"INPUT": SPEC["sample_dem"], "TOLERANCES": "80,40", "OUTPUT": hierarchy})
+    level = QgsVectorLayer(f"{hierarchy}|layername=level_2", "terrain level 2", "ogr")
+    QgsProject.instance().addMapLayer(level)
+    picked = []
+
+    def pick_level(panel):
+        # The layer box (a QgsMapLayerComboBox, which the Python API of 3.22 shows as a QComboBox): its entry.
+        box = panel.wrappers["HIERARCHY"].wrappedWidget().findChild(QComboBox)
+        entries = [box.itemText(i) for i in range(box.count())]
+        box.setCurrentIndex(next(i for i, text in enumerate(entries) if text.startswith(level.name())))
+        pump(0.2)
+        picked.append({"entries": entries, "chosen": box.currentText(),
+                       "value": str(panel.wrappers["HIERARCHY"].parameterValue())})
+    folder = str(Path(SPEC["work"]) / "terrain_tiles")
+    run = run_dialog("aht:exportterrain", {}, "OUTPUT", folder, fill=pick_level)
+    run["picked"] = picked
+    run["level_id"] = level.id()
+    tiles = Path(folder)
+    run["layer_json"] = (tiles / "layer.json").is_file()
+    run["terrain_files"] = len(list(tiles.rglob("*.terrain")))
+    run["tree"] = layer_tree()
+    return run
+
+
 class UrlCatcher(QObject):
     """Stands in for the desktop's browser: QDesktopServices.openUrl() hands it the URL."""
 
@@ -423,7 +457,8 @@ def sample_screenshot():
 
 
 SCENARIOS = [dialog_file, dialog_temporary, dialog_unticked, batch_loading, batch_not_loading,
-             run_and_load_results, model_intermediate, model_final, help_button, sample_screenshot, drawing_time]
+             run_and_load_results, model_intermediate, model_final, terrain_dialog, help_button, sample_screenshot,
+             drawing_time]
 
 
 # Guards: no dialog may block the run, and QGIS's own error reports are kept

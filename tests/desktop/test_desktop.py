@@ -3,8 +3,9 @@
 run puts in the project. A dialog run loads the levels (file or temporary output) into a group named after
 the DEM, finest level visible; so do the batch interface with "Load layers on completion" ticked and
 processing.runAndLoadResults(); nothing loads with the box unticked, nor from a model whose TIN is an
-intermediate step. The Help button opens the algorithm's page; the finest level of a whole SRTM tile is
-drawn and its drawing time printed."""
+intermediate step. The terrain export's dialog writes the tiles of a loaded level's hierarchy. The Help
+button opens the algorithm's page; the finest level of a whole SRTM tile is drawn and its drawing time
+printed."""
 import re
 import sqlite3
 from pathlib import Path
@@ -136,6 +137,18 @@ def test_a_model_with_the_tin_as_an_output_loads_it_in_its_group(desktop):
     centroids, group = run["tree"]
     assert centroids["layer"] == "Centroids"
     check_run_layers(only_group([group], DEM), "model_hierarchy", output, (80, 40))
+
+
+def test_the_terrain_dialog_writes_the_pyramid_of_a_loaded_level_and_loads_nothing(desktop):
+    run = desktop.scenario("terrain_dialog")
+    folder = str(desktop.work / "terrain_tiles")
+    (picked,) = run["picked"]
+    assert picked["chosen"].startswith("terrain level 2") and picked["value"] == run["level_id"], run["picked"]
+    assert run["parameter_types"] == {"OUTPUT": "folderDestination"}
+    assert run["finished"] and run["ok"], run
+    assert run["results"]["OUTPUT"] == folder
+    assert run["layer_json"] and int(run["results"]["TILES"]) == run["terrain_files"] > 2, run
+    assert [layer["layer"] for layer in run["tree"]] == ["terrain level 2"]  # a folder of tiles is no layer
 
 
 def test_the_help_button_opens_the_algorithms_page(desktop):

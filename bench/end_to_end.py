@@ -96,15 +96,15 @@ def median_of(runs):
     return runs[len(runs) // 2]
 
 
-def cli(path, tolerances, repeat, work, workers=1, env=None):
-    """workers > 1: the rows bound by that many processes; peak_mb is then summed over all of them.
+def cli(path, tolerances, repeat, work, workers=None, env=None):
+    """workers: --workers (None: the default, one per core); peak_mb is summed over the run's processes.
     env: variables added to the environment (AHT_NUMBA=0, NUMBA_CACHE_DIR); engine: the path the
     engine ran, as the run's log says it."""
     out = os.path.join(work, "cli.gpkg")
-    command = [sys.executable, "-m", "core", path, out, "--tolerances", ",".join(map(str, tolerances)),
-               "--workers", str(workers)]
+    command = [sys.executable, "-m", "core", path, out, "--tolerances", ",".join(map(str, tolerances))]
+    command += [] if workers is None else ["--workers", str(workers)]
     said = []
-    runs = [timed(command, dict(os.environ, GDAL_PAM_ENABLED="NO", **(env or {})), tree=workers > 1, said=said)
+    runs = [timed(command, dict(os.environ, GDAL_PAM_ENABLED="NO", **(env or {})), tree=workers != 1, said=said)
             for _ in range(repeat)]
     return {"seconds": median_of(r[0] for r in runs), "peak_mb": max(r[1] for r in runs),
             "bytes": os.path.getsize(out), "rows": _rows(out), "engine": engine_path(said)}
@@ -145,8 +145,9 @@ def qgis_process(path, tolerances, repeat, work, env=None, first_run=False, star
     command = [QGIS_PROCESS, "run", "aht:hierarchicaltin", "--", f"INPUT={os.path.abspath(path)}",
                f"TOLERANCES={','.join(map(str, tolerances))}", f"OUTPUT={out}"]
     said = []
-    first = timed(command, env, said=said) if first_run else (None, None)
-    runs = [timed(command, env, said=said) for _ in range(repeat)]
+    # tree: its worker processes too (WORKERS is one per core by default), as for the CLI.
+    first = timed(command, env, tree=True, said=said)[:2] if first_run else (None, None)
+    runs = [timed(command, env, tree=True, said=said)[:2] for _ in range(repeat)]
     # QGIS's own start-up, with the plugin loaded
     startup_s = timed([QGIS_PROCESS, "list"], env)[0] if startup else None
     return {"seconds": median_of(s for s, _ in runs), "peak_mb": max(p for _, p in runs), "startup_s": startup_s,

@@ -415,9 +415,9 @@ class Document:
             return f"| {measure} | {fmt(seconds, 2)} | {fmt(ratio, 1)}{judged} |"
 
         two = runs["cli_workers"]
-        rows = [row("CLI `python3 -m core`, start to exit", cli["seconds"], 6),
+        rows = [row("CLI `python3 -m core`, start to exit (the defaults: `--workers 1`)", cli["seconds"], 6),
                 row(f"the same with `--workers 2` (the rows bound by two worker processes; peak memory "
-                    f"{two['peak_mb']:.0f} MB summed over all its processes)", two["seconds"]),
+                    f"{two['peak_mb']:.0f} MB)", two["seconds"]),
                 row("the CLI on the numpy path (`AHT_NUMBA=0`)", runs["cli_numpy"]["seconds"])]
         if cache:
             rows += [row("the CLI's first run with an empty numba cache (`NUMBA_CACHE_DIR` a new folder: the kernels "
@@ -438,10 +438,12 @@ class Document:
     @staticmethod
     def _end_to_end_memory(runs):
         cli, qgis = runs["cli"], runs["qgis"]
-        line = (f"Peak resident memory, start to exit: the CLI {cli['peak_mb']:.0f} MB (target: at most 450 MB: "
-                f"{lean.met(cli['peak_mb'] <= 450)}; {runs['cli_numpy']['peak_mb']:.0f} MB on the numpy path)")
+        line = (f"Peak resident memory, start to exit, summed over each run's processes: the CLI "
+                f"{cli['peak_mb']:.0f} MB (target: at most 450 MB: {lean.met(cli['peak_mb'] <= 450)}; "
+                f"{runs['cli_numpy']['peak_mb']:.0f} MB on the numpy path)")
         if qgis:
-            line += (f", qgis_process {qgis['peak_mb']:.0f} MB (target: at most 600 MB: "
+            line += (f", qgis_process (its default `WORKERS=0`: a writer worker per core) {qgis['peak_mb']:.0f} MB "
+                     f"(target: at most 600 MB: "
                      f"{lean.met(qgis['peak_mb'] <= 600)}; {runs['qgis_numpy']['peak_mb']:.0f} MB on the numpy path)")
         else:
             line += ", qgis_process not installed"
@@ -456,8 +458,9 @@ class Document:
         size = f"The GeoPackage: {cli['bytes'] / 1e6:.1f} MB for {fmt(cli['rows'])} features"
         if runs["before_bytes"]:
             ratio = cli["bytes"] / runs["before_bytes"]
+            # Issue 32 dropped the size target of the issue before it: it cannot be met in this schema.
             size += (f", {ratio:.0%} of the {runs['before_bytes'] / 1e6:.1f} MB the writer made of the same "
-                     f"triangles before (target: at most 60%: {lean.met(ratio <= 0.6)})")
+                     f"triangles before")
         return lines + ["", size + ".", ""]
 
     def growth(self, g):

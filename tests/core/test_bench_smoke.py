@@ -54,10 +54,11 @@ def test_beside_pydelatin_and_pymartini(smoke):
     assert "checker clean at every level (met)" in text and "identical bit for bit: yes" in text
     ratio = re.search(r"engine \(build_hierarchy\) \| ([\d.]+) \| ([\d.]+)", text)
     assert ratio and float(ratio.group(1)) > 0
-    cli = re.search(r"CLI `python3 -m core`, start to exit \| ([\d.]+) \| ([\d.]+) "
+    cli = re.search(r"CLI `python3 -m core`, start to exit \([^|]*\) \| ([\d.]+) \| ([\d.]+) "
                     r"\(target: at most 6: (met|NOT met)\)", text)
     assert cli and float(cli.group(1)) > 0, "the end-to-end CLI row"
-    memory = re.search(r"Peak resident memory, start to exit: the CLI (\d+) MB", text)
+    memory = re.search(r"Peak resident memory, start to exit, summed over each run's processes: the CLI (\d+) MB",
+                       text)
     assert memory and int(memory.group(1)) > 50, "the CLI's peak memory"
     assert "`qgis_process run aht:hierarchicaltin`, start to exit" in text
     # Issue 32: both paths end to end and in the growth table, and the numpy path against before numba.

@@ -577,6 +577,42 @@ def test_cli_ctrl_c_leaves_no_file(tmp_path):
     assert os.listdir(tmp_path) == []
 
 
+def test_cli_ctrl_c_while_its_workers_write_leaves_no_file_and_no_process(tmp_path):
+    """Ctrl-C as a terminal sends it, to the whole process group, once the workers are binding the rows
+    into their part files."""
+    out = tmp_path / "big.gpkg"
+    process = subprocess.Popen([sys.executable, "-m", "core", f"{DEM_DIR}/N44W072.hgt", str(out),
+                                "--tolerances", "80,40,20,10", "--workers", "2"], cwd=REPO, stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        end = time.monotonic() + 120
+        while not any(name.endswith(".sqlite") for _, _, names in os.walk(tmp_path) for name in names):
+            assert process.poll() is None and time.monotonic() < end, "no worker's part file appeared"
+            time.sleep(0.05)
+        os.killpg(process.pid, signal.SIGINT)
+        _, err = process.communicate(timeout=60)
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+    assert process.returncode == 130, err
+    assert "Traceback" not in err and "nothing was written" in err
+    assert os.listdir(tmp_path) == []
+    assert _running_in_session(process.pid, wait=10) == [], "worker processes left behind"
+
+
+def _running_in_session(session, wait):
+    """The processes of `session` still running (not the exited ones their reaper has not reaped yet)
+    after at most `wait` seconds."""
+    end = time.monotonic() + wait
+    while True:
+        listed = subprocess.run(["ps", "-o", "pid=,stat=,args=", "-s", str(session)], capture_output=True,
+                                text=True).stdout.splitlines()
+        running = [line for line in listed if line.split()[1][0] != "Z"]
+        if not running or time.monotonic() > end:
+            return running
+        time.sleep(0.2)
+
+
 def test_writes_the_same_when_the_host_turned_gdal_exceptions_on(make, tmp_path):
     from osgeo import gdal, osr
     modules = (gdal, ogr, osr)

@@ -97,7 +97,7 @@ def median_of(runs):
 
 
 def cli(path, tolerances, repeat, work, workers=None, env=None):
-    """workers: --workers (None: the default, one per core); peak_mb is summed over the run's processes.
+    """workers: --workers (None: the CLI's default, 1); peak_mb is summed over the run's processes.
     env: variables added to the environment (AHT_NUMBA=0, NUMBA_CACHE_DIR); engine: the path the
     engine ran, as the run's log says it."""
     out = os.path.join(work, "cli.gpkg")

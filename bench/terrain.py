@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from core import read_dem
 from core.tools import terrain
 
 from .common import DEM, Printed, work_folder
@@ -54,14 +55,9 @@ def worst_errors(dem_path, tiles_dir):
     """{zoom: the largest |DEM - tile| over the valid posts inside the zoom's tiles} for the zooms whose
     16-bit grid is finer than a tenth of the posts' spacing (the tests' rule)."""
     import matplotlib.tri as mtri
-    from osgeo import gdal
 
-    ds = gdal.Open(str(dem_path))
-    band = ds.GetRasterBand(1)
-    z = band.ReadAsArray().astype(np.float64)
-    nodata = band.GetNoDataValue()
-    valid = np.isfinite(z) if nodata is None else (z != nodata) & np.isfinite(z)
-    gt = ds.GetGeoTransform()
+    dem = read_dem(str(dem_path))
+    z, valid, gt = dem.z, dem.valid, dem.geotransform
     worst = {}
     for path in sorted(Path(tiles_dir).glob("*/*/*.terrain")):
         zoom, x, y = int(path.parts[-3]), int(path.parts[-2]), int(path.stem)
@@ -75,7 +71,7 @@ def worst_errors(dem_path, tiles_dir):
         r0, r1 = (int(np.clip(np.floor((v - gt[3]) / gt[5] - 0.5), 0, z.shape[0] - 1)) for v in (n, s))
         rows, cols = np.mgrid[r0:r1 + 2, c0:c1 + 2]
         rows, cols = np.minimum(rows, z.shape[0] - 1).ravel(), np.minimum(cols, z.shape[1] - 1).ravel()
-        px, py = gt[0] + (cols + 0.5) * gt[1], gt[3] + (rows + 0.5) * gt[5]
+        px, py = dem.post_xy(rows, cols)
         keep = valid[rows, cols] & (px >= w) & (px <= e) & (py >= s) & (py <= n)
         px, py, pz = px[keep], py[keep], z[rows[keep], cols[keep]]
         mesh = mtri.Triangulation(lon, lat, tri)

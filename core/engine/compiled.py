@@ -179,10 +179,9 @@ def _warm_up(module):
     module.failing(ids, err, N, NE, 1.0)
     module.region_errors(ids, err, arg, N, NE)
     # The first triangle split at its centre into three, its neighbour across edge 2 unsplit.
-    from .mesh import _TABLES
-    from .patterns import CENTRE, N_CHILDREN, SPLIT_CODE
+    from .patterns import CENTRE, KERNEL_TABLES, N_CHILDREN, SPLIT_CODE
     V, N, NE = np.vstack([V, np.zeros((3, 3), np.int32)]), np.vstack([N, np.zeros((3, 3), np.int32)]), \
         np.vstack([NE, np.zeros((3, 3), np.int8)])
     module.link_children(ids[:1], np.array([CENTRE], np.int8), np.zeros(1, np.int64), np.zeros((1, 3), bool),
                          np.full((1, 3), -1, np.int32), np.array([4], np.int32), V, N, NE, np.zeros(5, np.int32),
-                         np.zeros(5, np.int8), np.arange(2, dtype=np.int32), 2, N_CHILDREN, SPLIT_CODE, *_TABLES)
+                         np.zeros(5, np.int8), np.arange(2, dtype=np.int32), 2, N_CHILDREN, SPLIT_CODE, *KERNEL_TABLES)

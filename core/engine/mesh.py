@@ -19,10 +19,8 @@ from . import schedule
 from ..errors import Cancelled, InputError
 from .flips import flip, flip_unmeasured
 from .geometry import orient
-from .patterns import CENTRE, EDGE_CENTRE, LINKS, N_CHILDREN, NONE, SPLIT_CODE, TEMPLATES, padded_tables, row_max
+from .patterns import CENTRE, EDGE_CENTRE, LINKS, N_CHILDREN, NONE, SPLIT_CODE, TEMPLATES, KERNEL_TABLES, row_max
 from .raster_stats import triangle_stats
-
-_TABLES = padded_tables()  # the patterns as kernels.link_children reads them
 
 
 @dataclass(frozen=True)
@@ -359,7 +357,7 @@ class Mesh:
         if kernels is not None:
             plain_nb = kernels.link_children(ids.astype(np.int64), kind, rot, sig, EP, CP, self.V, self.N, self.NE,
                                              self.anc, self.code, self.slot, base, N_CHILDREN, SPLIT_CODE,
-                                             *_TABLES)
+                                             *KERNEL_TABLES)
         else:
             plain_nb = self._link_children(ids, kind, rot, sig, EP, CP, base)
 

@@ -73,7 +73,7 @@ def children(XR, XC, kind):
     return XR[:, tpl], XC[:, tpl]
 
 
-def padded_tables():
+def _padded_tables():
     """TEMPLATES and LINKS as arrays indexed by kind (rows beyond a kind's children -1), for the
     compiled kernels: (templates (7, 4, 3), siblings (7, 4, 3, 2), parent edges (7, 4, 3, 2))."""
     templates = np.full((7, 4, 3), -1, np.int64)
@@ -83,3 +83,6 @@ def padded_tables():
         templates[kind, :len(tpl)] = tpl
         sib[kind, :len(tpl)], out[kind, :len(tpl)] = LINKS[kind]
     return templates, sib, out
+
+
+KERNEL_TABLES = _padded_tables()

@@ -98,6 +98,9 @@ def time_against_size(out, g):
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     ax.plot(posts, [r["engine_s"] for r in g["rows"]], "o-", color=COLOURS["aht, defaults"],
             label=f"aht, 5 levels (exponent {g['exponent']:.2f})")
+    if g.get("numpy_exponent") is not None:
+        ax.plot(posts, [r["engine_numpy_s"] for r in g["rows"]], "o--", color=COLOURS["aht, defaults"], alpha=0.5,
+                label=f"aht on the numpy path (AHT_NUMBA=0; exponent {g['numpy_exponent']:.2f})")
     ax.plot(posts, [r["delatin_s"] for r in g["rows"]], "o-", color=COLOURS["pydelatin"],
             label=f"pydelatin, one 5 m mesh (exponent {g['delatin_exponent']:.2f})")
     large = g.get("with_large")
@@ -109,7 +112,7 @@ def time_against_size(out, g):
     ax.set_yscale("log")
     ax.set_xlabel("posts")
     ax.set_ylabel("seconds (median)")
-    ax.set_title("Time against DEM size (crops of N44W072; the Borneo strip)")
+    ax.set_title("Time against DEM size (crops of N44W072" + ("; the Borneo strip)" if large else ")"))
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8, loc="lower right")
     return _save(fig, out, "time_vs_size.png"), "Engine time against DEM size, with pydelatin's."

@@ -43,6 +43,9 @@ def main(argv=None):
     if only - set(SECTIONS):
         sys.exit(f"bench: --only: expected sections among {', '.join(SECTIONS)}, got {', '.join(only - set(SECTIONS))}")
     out = args.out or os.path.join(REPO, "build/bench-smoke" if smoke else "build/bench-only" if args.only else "docs")
+    drawn_from = {"anchors", "growth"} - only  # what the plots beside pydelatin draw
+    if "plots" in only and drawn_from and not args.no_anchors:
+        sys.exit(f"bench: --only plots: expected with {' and '.join(sorted(drawn_from))}, which it draws from")
     repeat = 1 if smoke else args.repeat
     os.makedirs(out, exist_ok=True)
     with_anchors = not args.no_anchors

@@ -10,9 +10,10 @@ directory), and nothing read back from it is unpickled (numpy's .npy / .npz with
 SQLite's files). Whoever may write in the output folder may still rename the directory itself and
 put another at its name; so the run reaches it by its descriptor (in this process; libraries by
 /proc/self/fd/N/NAME), a worker checks that the directory it opens is the run's (device and inode),
-GeoPackages keep their journals in memory (a library opens each file once), and a file a library
-opened by its path is checked to be the run's own (check_open): such a run fails in one line, and
-never writes through a link (SQLite opens with O_NOFOLLOW) nor loads a file of another's.
+GeoPackages keep their journals in memory and their lock (a library reaches each file by its path
+once), and a file a library opened by its path is checked to be the run's own (check_open): such a
+run fails in one line, and never writes through a link (SQLite opens with O_NOFOLLOW) nor loads a
+file of another's.
 
 A failure, a cancel or a signal removes the directory and leaves an existing target as it was. Only
 a SIGKILL (or a power cut) can leave one: it holds a marker with its run's process id and that
@@ -302,7 +303,7 @@ def written_atomically(target, log=lambda message: None, run=None):
             if os.path.exists(target):
                 log(f"overwriting {target}")
             try:
-                with _journals_in_memory():
+                with _sqlite_opened_once():
                     yield part
             except OutputError:
                 raise
@@ -322,17 +323,22 @@ def written_atomically(target, log=lambda message: None, run=None):
 
 
 @contextlib.contextmanager
-def _journals_in_memory():
-    """GDAL's SQLite files (GeoPackages) keep their journals in memory, not in files beside them: each
-    file a library opens by its path is opened once, not once per transaction (see check_open)."""
+def _sqlite_opened_once():
+    """GDAL's SQLite files (GeoPackages) keep their journals in memory and their lock until closed: SQLite
+    then reaches the file by its path once, when it opens it (see check_open). Without the lock it looks
+    for a journal by the path at every transaction; a run's folder swapped meanwhile has a link there,
+    which SQLite refuses to open: a statement fails, and fiona and GDAL's close only log that."""
     from osgeo import gdal
 
-    previous = gdal.GetThreadLocalConfigOption("OGR_SQLITE_JOURNAL", None)
-    gdal.SetThreadLocalConfigOption("OGR_SQLITE_JOURNAL", "MEMORY")
+    options = {"OGR_SQLITE_JOURNAL": "MEMORY", "OGR_SQLITE_PRAGMA": "locking_mode=EXCLUSIVE"}
+    previous = {key: gdal.GetThreadLocalConfigOption(key, None) for key in options}
+    for key, value in options.items():
+        gdal.SetThreadLocalConfigOption(key, value)
     try:
         yield
     finally:
-        gdal.SetThreadLocalConfigOption("OGR_SQLITE_JOURNAL", previous)
+        for key, value in previous.items():
+            gdal.SetThreadLocalConfigOption(key, value)
 
 
 def created(path, mode="wb", encoding=None):

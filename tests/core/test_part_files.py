@@ -29,7 +29,9 @@ from osgeo import ogr, osr
 
 import data
 from core import __main__ as cli
-from core.safe_output import MARKER, RUN_PREFIX, check_output_path, remove_stale_parts, run_directory
+from core.errors import OutputError
+from core.safe_output import (MARKER, RUN_PREFIX, check_output_path, remove_stale_parts, run_directory,
+                              written_atomically)
 from golden import content_digest
 from part_files import check_look_alikes, look_alikes, part_files
 
@@ -441,6 +443,74 @@ def test_another_user_racing_a_run_writes_and_loads_nothing(hierarchy, name, mod
     else:
         assert done.returncode == 0, done.stderr  # nothing the attacker can do reaches the run
     check_after_attack(done, out, expected, base, victims)
+
+
+def swap_run_folder(folder, victim):
+    """What the racing attacker does, at a moment chosen: the run's directory in `folder` renamed away,
+    another put at its name with links at the GeoPackage's and its journals' names to `victim`."""
+    [name] = [n for n in os.listdir(folder) if n.startswith(RUN_PREFIX)]
+    os.rename(folder / name, folder / f".stolen{name}")
+    os.mkdir(folder / name)
+    for inner in ("out.gpkg", "out.gpkg-journal", "out.gpkg-wal"):
+        os.symlink(victim, folder / name / inner)
+
+
+def write_with_fiona(path, swap_at=None):
+    import fiona
+    schema = {"geometry": "3D Polygon", "properties": {"tri_id": "int"}}
+
+    def records():
+        for i in range(20000):
+            if i == swap_at:
+                swap_run_folder(path.parent, path.parent.parent / "victim")
+            ring = [(i, 0.0, 1.0), (i + 1.0, 0.0, 2.0), (i, 1.0, 3.0), (i, 0.0, 1.0)]
+            yield {"geometry": {"type": "Polygon", "coordinates": [ring]}, "properties": {"tri_id": i}}
+    with written_atomically(path) as part, fiona.open(part, "w", driver="GPKG", schema=schema, layer="tin") as sink:
+        sink.writerecords(records())
+
+
+def write_with_ogr(path, swap_at=None):
+    from osgeo import gdal
+    with written_atomically(path) as part:
+        ds = gdal.GetDriverByName("GPKG").Create(part, 0, 0, 0, gdal.GDT_Unknown)
+        layer = ds.CreateLayer("points", None, ogr.wkbPoint)
+        layer.CreateField(ogr.FieldDefn("n", ogr.OFTInteger))
+        for start in (0, 5000):  # two transactions, as the sample command's writer and GDAL's close make
+            if start == swap_at:
+                swap_run_folder(path.parent, path.parent.parent / "victim")
+            layer.StartTransaction()
+            for i in range(start, start + 5000):
+                feature = ogr.Feature(layer.GetLayerDefn())
+                feature.SetField("n", i)
+                feature.SetGeometry(ogr.CreateGeometryFromWkt(f"POINT ({i} 1)"))
+                layer.CreateFeature(feature)
+            layer.CommitTransaction()
+        ds = None
+
+
+@pytest.mark.parametrize("write, swap_at", [(write_with_fiona, 10000), (write_with_ogr, 5000)],
+                         ids=["fiona", "gdal"])
+def test_a_run_folder_swapped_while_a_library_writes_a_geopackage_gives_its_content_or_fails(write, swap_at,
+                                                                                             tmp_path):
+    """The racing attacker's move that once gave a file missing its triggers with exit 0 (fiona and GDAL's
+    close only log a failed statement): SQLite looked for a journal by the path at every transaction, and
+    found the attacker's link. Now the right content, or OutputError; the victim untouched."""
+    (tmp_path / "victim").write_text("the victim's")
+    (tmp_path / "ref").mkdir()
+    write(tmp_path / "ref" / "out.gpkg")
+    expected = content_digest(tmp_path / "ref" / "out.gpkg")
+    (tmp_path / "out").mkdir()
+    out = tmp_path / "out" / "out.gpkg"
+    try:
+        write(out, swap_at)
+    except OutputError:
+        assert not out.exists()
+    else:
+        assert content_digest(out) == expected, "wrote, with the wrong content"
+    assert (tmp_path / "victim").read_text() == "the victim's"
+    # Left: the attacker's folder at the run's name (the swap happened), not the run's own, moved away.
+    left = os.listdir(tmp_path / "out")
+    assert [n for n in left if n.startswith(RUN_PREFIX)] and not [n for n in left if n.startswith(".stolen")], left
 
 
 def test_links_planted_and_files_swapped_while_a_2_worker_run_writes(tmp_path):

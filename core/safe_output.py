@@ -330,7 +330,9 @@ def _sqlite_opened_once():
     which SQLite refuses to open: a statement fails, and fiona and GDAL's close only log that."""
     from osgeo import gdal
 
-    options = {"OGR_SQLITE_JOURNAL": "MEMORY", "OGR_SQLITE_PRAGMA": "locking_mode=EXCLUSIVE"}
+    # The host's own pragmas kept, the lock after them.
+    pragmas = ",".join(filter(None, [gdal.GetConfigOption("OGR_SQLITE_PRAGMA"), "locking_mode=EXCLUSIVE"]))
+    options = {"OGR_SQLITE_JOURNAL": "MEMORY", "OGR_SQLITE_PRAGMA": pragmas}
     previous = {key: gdal.GetThreadLocalConfigOption(key, None) for key in options}
     for key, value in options.items():
         gdal.SetThreadLocalConfigOption(key, value)

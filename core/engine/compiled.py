@@ -129,8 +129,30 @@ def _load():
             _warm_up(module)
     except Exception as e:  # a numba or LLVM that cannot compile here: numpy gives the same output
         return None, f"engine: numpy (numba {numba.__version__} failed: {type(e).__name__}: {e})"
+    threads = _use_threads(numba, module)
     where = f"cached in {_caching}" if _caching else "no usable cache folder: compiled in each run"
-    return module, f"engine: numba {numba.__version__} kernels ({where})"
+    on = f"{threads} threads" if threads > 1 else "one thread"
+    return module, f"engine: numba {numba.__version__} kernels on {on} ({where})"
+
+
+def _use_threads(numba, module):
+    """Set module.measure_posts: measure_small_threads where numba runs it on a thread-safe layer
+    (OpenMP or TBB: QGIS may run two algorithms at once, and numba's own workqueue aborts the
+    process then) with more than one thread, else measure_small. Returns the threads it runs on."""
+    if numba.config.NUMBA_NUM_THREADS > 1:
+        if not os.environ.get("NUMBA_THREADING_LAYER"):
+            numba.config.THREADING_LAYER = "threadsafe"
+        try:
+            threads = numba.get_num_threads()  # launches the layer: numba raises if none is thread-safe
+            if numba.threading_layer() in ("omp", "tbb"):
+                def measure_posts(*args):
+                    module.measure_small_threads(*args, threads)
+                _warm_up(module, measure_posts)
+                return threads
+        except Exception:  # no thread-safe layer here, or it failed
+            pass
+    module.measure_posts = module.measure_small
+    return 1
 
 
 @contextlib.contextmanager
@@ -159,14 +181,18 @@ def _define(numba):
         config.CACHE_DIR = saved
 
 
-def _warm_up(module):
+def _warm_up(module, measure=None):
     """Compile (or load from the cache) every kernel now, on the argument types of a run, so
-    that a numba that cannot compile is found before the run depends on it."""
+    that a numba that cannot compile is found before the run depends on it. measure: the
+    measuring kernel to compile (None: measure_small)."""
     import numpy as np
     from .raster_stats import Grid, triangle_stats
     grid = Grid(np.arange(16.0).reshape(4, 4), np.ones((4, 4), bool), (1.0, 1.0))
     R, C = np.array([[0, 3, 3]]), np.array([[0, 0, 3]])
+    module.measure_posts = measure or module.measure_small
     triangle_stats(grid, R, C, np.zeros((1, 3)), np.zeros((1, 3), bool), np.ones((1, 3), bool), kernels=module)
+    if measure is not None:
+        return
     # Two triangles of a square, (0, 1, 2) and (0, 2, 3), across their diagonal: as flips._candidates passes them.
     ids, pr, pc = np.arange(2), np.array([0, 3, 3, 0]), np.array([0, 0, 3, 3])
     N = np.array([[-1, -1, 1], [-1, -1, 0]], np.int32)

@@ -6,6 +6,9 @@ computed from the same operands by the same operations in the same order as the 
 (no fastmath: no fused multiply-adds, no reordering), so the output is bit-identical: the
 tests compare both paths array by array and by the golden digests. No function here is
 recursive: numba 0.56 segfaults loading a recursive function from its cache.
+
+measure_posts, the measuring kernel the engine calls, is set by compiled.py once it knows
+whether threads are safe here: measure_small_threads, else measure_small.
 """
 import math
 
@@ -237,6 +240,21 @@ def measure_small(index, R, C, ints, floats, corner, valid_vertices, counts, z, 
             sse[i] = reduceat_sum(squares, n)
             count[i] = n_counted
         n_valid[i] = valid_vertices[i] + n_valid_posts
+
+
+@numba.njit(cache=compiled.caching(), error_model="numpy", parallel=True)
+def measure_small_threads(index, R, C, ints, floats, corner, valid_vertices, counts, z, valid, cols, dx, dy,
+                          top, found, sse, count, n_valid, threads):
+    """measure_small on `threads` threads: `index` cut in one run of about equal posts per thread,
+    each triangle measured whole by one of them into its own rows, so the output is the same."""
+    n = len(index)
+    blocks = max(min(n, threads), 1)
+    ends = np.cumsum(counts[index])
+    bounds = np.searchsorted(ends, ends[-1] * np.arange(blocks + 1) / blocks)
+    bounds[0], bounds[blocks] = 0, n
+    for b in numba.prange(blocks):
+        measure_small(index[bounds[b]:bounds[b + 1]], R, C, ints, floats, corner, valid_vertices, counts, z, valid,
+                      cols, dx, dy, top, found, sse, count, n_valid)
 
 
 @jit

@@ -173,7 +173,7 @@ def triangle_stats(grid, R, C, Z, exact_edge, own_edge, is_cancelled=None, full=
             part = index[lo:hi]
             lo = hi
             if measure is None:
-                kernels.measure_small(part, R, C, ints, floats, corner, valid_vertices, counts, grid.z, grid.valid,
+                kernels.measure_posts(part, R, C, ints, floats, corner, valid_vertices, counts, grid.z, grid.valid,
                                       grid.cols, grid.dx, grid.dy, *out)
                 continue
             if part[-1] - part[0] == len(part) - 1:

@@ -3,6 +3,7 @@
 real DEMs and on hypothesis grids; and how the path is chosen (core/engine/compiled.py)."""
 import dataclasses
 import os
+import re
 import subprocess
 import sys
 
@@ -161,6 +162,28 @@ def chosen(env, code="print(compiled.describe())"):
     return done.stdout.strip()
 
 
+# What the log says of the measuring kernel's threads: one per core, on a thread-safe layer.
+ON = f"{os.cpu_count()} threads" if (os.cpu_count() or 1) > 1 else "one thread"
+
+
+def test_the_kernels_measure_on_a_thread_per_core_and_on_one_in_a_pool_worker(kernels, tmp_path):
+    said = chosen({}, "print(compiled.describe(), compiled.kernels().measure_posts.__name__)")
+    if (os.cpu_count() or 1) > 1:
+        assert re.fullmatch(rf"engine: numba \S+ kernels on {ON} \(cached in .*\) measure_posts", said), said
+    # A pool's worker process: the workers are the run's parallelism.
+    (tmp_path / "path_of_worker.py").write_text(
+        "def describe(task, is_cancelled):\n"
+        "    from core.engine import compiled\n"
+        "    return compiled.describe(), compiled.kernels().measure_posts.__name__\n")
+    code = ("from core.parallel.pool import run_tasks\nfrom path_of_worker import describe\n"
+            "run_tasks(describe, [0, 1], workers=2, on_result=print)")
+    said = chosen({"PYTHONPATH": f"{tmp_path}:{REPO}"}, code).splitlines()
+    assert len(said) == 2 and all(re.fullmatch(r"\('engine: numba \S+ kernels on one thread \(cached in .*\)', "
+                                               r"'measure_small'\)", line) for line in said), said
+    said = chosen({"NUMBA_THREADING_LAYER": "workqueue"}, "print(compiled.describe())")
+    assert " kernels on one thread " in said, said  # numba's own layer aborts when two QGIS threads measure
+
+
 def test_aht_numba_0_runs_numpy():
     assert chosen({"AHT_NUMBA": "0"}) == "engine: numpy (AHT_NUMBA=0)"
 
@@ -168,22 +191,22 @@ def test_aht_numba_0_runs_numpy():
 def test_without_a_writable_cache_the_kernels_are_compiled_all_the_same(kernels):
     # /dev/null is not a folder, not even for root.
     said = chosen({"NUMBA_CACHE_DIR": "/dev/null/aht"}, "print(compiled.describe(), compiled.kernels() is None)")
-    assert said.startswith("engine: numba ") and said.endswith(
-        " kernels (no usable cache folder: compiled in each run) False"), said
+    assert re.fullmatch(rf"engine: numba \S+ kernels on {ON} \(no usable cache folder: compiled in each run\) False",
+                        said), said
 
 
 def test_a_cache_that_fails_compiles_without_it_rather_than_run_numpy(kernels, tmp_path):
     code = ("real, calls = compiled._warm_up, []\n"
-            "def failing_once(module):\n"
+            "def failing_once(module, measure=None):\n"
             "    calls.append(compiled.caching())\n"
             "    if len(calls) == 1:\n"
             "        raise OSError('a cache numba cannot read')\n"
-            "    real(module)\n"
+            "    real(module, measure)\n"
             "compiled._warm_up = failing_once\n"
             "print(compiled.describe(), compiled.kernels() is None, calls)")
     said = chosen({"NUMBA_CACHE_DIR": str(tmp_path)}, code)
-    assert said.startswith("engine: numba ") and said.endswith(
-        " kernels (no usable cache folder: compiled in each run) False [True, False]"), said
+    assert re.fullmatch(rf"engine: numba \S+ kernels on {ON} \(no usable cache folder: compiled in each run\) "
+                        r"False \[True, False, False\]", said), said
 
 
 def test_the_cache_folder_is_numba_cache_dir_or_the_given_one_or_the_user_cache(tmp_path, monkeypatch):

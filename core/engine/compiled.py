@@ -137,8 +137,9 @@ def _load():
 
 def _use_threads(numba, module):
     """Set module.measure_posts: measure_small_threads where numba runs it on a thread-safe layer
-    (OpenMP or TBB: QGIS may run two algorithms at once, and numba's own workqueue aborts the
-    process then) with more than one thread, else measure_small. Returns the threads it runs on."""
+    (OpenMP or TBB: QGIS runs algorithms in threads, and numba documents its own workqueue as
+    unsafe from several threads) with more than one thread, else measure_small. Returns the
+    threads it runs on."""
     if numba.config.NUMBA_NUM_THREADS > 1:
         if not os.environ.get("NUMBA_THREADING_LAYER"):
             numba.config.THREADING_LAYER = "threadsafe"

@@ -181,7 +181,7 @@ def test_the_kernels_measure_on_a_thread_per_core_and_on_one_in_a_pool_worker(ke
     assert len(said) == 2 and all(re.fullmatch(r"\('engine: numba \S+ kernels on one thread \(cached in .*\)', "
                                                r"'measure_small'\)", line) for line in said), said
     said = chosen({"NUMBA_THREADING_LAYER": "workqueue"}, "print(compiled.describe())")
-    assert " kernels on one thread " in said, said  # numba's own layer aborts when two QGIS threads measure
+    assert " kernels on one thread " in said, said  # numba's own layer: not for several threads (QGIS's)
 
 
 def test_aht_numba_0_runs_numpy():

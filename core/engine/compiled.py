@@ -156,6 +156,15 @@ def _use_threads(numba, module):
     return 1
 
 
+def one_thread():
+    """In a worker process of a pool or of a Dask cluster, where the workers are the run's
+    parallelism: the kernels measure on one thread."""
+    os.environ["NUMBA_NUM_THREADS"] = "1"  # read when numba is imported
+    numba = sys.modules.get("numba")
+    if numba is not None:  # imported already (by an earlier task, or by another user of the worker)
+        numba.set_num_threads(1)  # for this thread, the task's
+
+
 @contextlib.contextmanager
 def running(module):
     """Run the kernels `module` (None: the numpy path) inside the block: for the tests, which
@@ -205,6 +214,10 @@ def _warm_up(module, measure=None):
     err, arg = np.zeros((2, 4)), np.zeros((2, 4), np.int32)
     module.failing(ids, err, N, NE, 1.0)
     module.region_errors(ids, err, arg, N, NE)
+    module.sliver(pr[V], pc[V], 1.0, 1.0, 20.0)
+    module.thin_longest(ids, V, pr, pc, 1.0, 1.0, 20.0, 2.0)
+    module.compact(ids, np.arange(2, dtype=np.int32), V.copy(), N.copy(), NE.copy(), err, arg, np.zeros(2),
+                   *(np.zeros(2, t) for t in (np.int32, np.int32, np.int32, np.int8)))
     # The first triangle split at its centre into three, its neighbour across edge 2 unsplit.
     from .patterns import CENTRE, KERNEL_TABLES, N_CHILDREN, SPLIT_CODE
     V, N, NE = np.vstack([V, np.zeros((3, 3), np.int32)]), np.vstack([N, np.zeros((3, 3), np.int32)]), \

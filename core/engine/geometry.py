@@ -2,7 +2,9 @@
 """Shapes and distances in ground units (x = col * dx, y = row * dy)."""
 import numpy as np
 
-_EQUILATERAL = 12 * np.sqrt(3)  # perimeter^2 / area of an equilateral triangle, 20.78
+from . import compiled
+
+EQUILATERAL = 12 * np.sqrt(3)  # perimeter^2 / area of an equilateral triangle, 20.78
 
 
 def orient(r0, c0, r1, c1, r2, c2):
@@ -11,7 +13,12 @@ def orient(r0, c0, r1, c1, r2, c2):
 
 
 def sliver(grid, r, c):
-    """perimeter^2 / area in ground units, normalised to 1 for an equilateral triangle."""
+    """perimeter^2 / area in ground units, normalised to 1 for an equilateral triangle, of the
+    triangles whose corners are the last axis of r and c."""
+    kernels = compiled.kernels()
+    if kernels is not None:
+        r, c = np.asarray(r, np.int64), np.asarray(c, np.int64)
+        return kernels.sliver(r.reshape(-1, 3), c.reshape(-1, 3), grid.dx, grid.dy, EQUILATERAL).reshape(r.shape[:-1])
     x, y = c * grid.dx, r * grid.dy
     perimeter = 0.0
     for i in range(3):
@@ -19,7 +26,7 @@ def sliver(grid, r, c):
         perimeter = perimeter + np.sqrt((x[..., j] - x[..., i]) ** 2 + (y[..., j] - y[..., i]) ** 2)
     area = orient(r[..., 0], c[..., 0], r[..., 1], c[..., 1], r[..., 2], c[..., 2]) * (grid.dx * grid.dy / 2)
     with np.errstate(divide="ignore"):
-        return perimeter ** 2 / np.abs(area) / _EQUILATERAL
+        return perimeter ** 2 / np.abs(area) / EQUILATERAL
 
 
 def distance_to_triangles(grid, pr, pc, R, C):

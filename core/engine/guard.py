@@ -10,7 +10,8 @@ few per cent more triangles for a much lower mean sliveriness (docs/benchmarks.m
 """
 import numpy as np
 
-from .geometry import sliver
+from . import compiled
+from .geometry import EQUILATERAL, sliver
 
 # Sliveriness (1: equilateral) above which a splitting triangle is also bisected.
 THIN = 2.0
@@ -43,6 +44,9 @@ def bisect_longest(mesh, ids, sig, sig_c, EA, in_pass, pos_s, ne, border):
 
 def _thin_longest(mesh, ids):
     g = mesh.grid
+    kernels = compiled.kernels()
+    if kernels is not None:
+        return kernels.thin_longest(np.asarray(ids, np.int64), mesh.V, mesh.pr, mesh.pc, g.dx, g.dy, EQUILATERAL, THIN)
     V = mesh.V[ids]
     R, C = mesh.pr[V], mesh.pc[V]
     dx, dy = (np.roll(C, -1, 1) - C) * g.dx, (np.roll(R, -1, 1) - R) * g.dy

@@ -438,3 +438,64 @@ def link_children(ids, kind, rot, sig, EP, CP, V, N, NE, anc, code, slot, base, 
                 plain[n_plain] = nb
                 n_plain += 1
     return plain[:n_plain]
+
+
+@jit
+def compact(live, new_id, V, N, NE, err, arg, sse, cnt, nvalid, anc, code):
+    """Mesh.compact's move of the live triangles to the front, in place, their neighbours renumbered
+    by new_id: one pass over all the fields (numpy gathers each field apart). live must be strictly
+    increasing (it is: children are numbered after every triangle alive), so that a row is read
+    before a row moved earlier overwrites it."""
+    for i in range(len(live)):
+        s = live[i]
+        if s < i or (i > 0 and s <= live[i - 1]):
+            raise ValueError("compact: expected live triangles in increasing order")
+        for k in range(3):
+            V[i, k] = V[s, k]
+            n = N[s, k]
+            N[i, k] = new_id[n] if n >= 0 else -1
+            NE[i, k] = NE[s, k]
+        for k in range(4):
+            err[i, k] = err[s, k]
+            arg[i, k] = arg[s, k]
+        sse[i], cnt[i], nvalid[i], anc[i], code[i] = sse[s], cnt[s], nvalid[s], anc[s], code[s]
+
+
+@jit
+def _sliver(r0, c0, r1, c1, r2, c2, dx, dy, equilateral):
+    """geometry.sliver of one triangle: the same operations in the same order."""
+    unit = dx * dy / 2
+    perimeter = 0.0
+    for ra, ca, rb, cb in ((r0, c0, r1, c1), (r1, c1, r2, c2), (r2, c2, r0, c0)):
+        ex, ey = cb * dx - ca * dx, rb * dy - ra * dy
+        perimeter = perimeter + math.sqrt(ex * ex + ey * ey)
+    twice = (r1 - r0) * (c2 - c0) - (c1 - c0) * (r2 - r0)
+    return perimeter * perimeter / abs(twice * unit) / equilateral
+
+
+@jit
+def sliver(r, c, dx, dy, equilateral):
+    """geometry.sliver of the (n, 3) corners: perimeter^2 / area in ground units over an equilateral
+    triangle's."""
+    out = np.empty(len(r))
+    for t in range(len(r)):
+        out[t] = _sliver(r[t, 0], c[t, 0], r[t, 1], c[t, 1], r[t, 2], c[t, 2], dx, dy, equilateral)
+    return out
+
+
+@jit
+def thin_longest(ids, V, pr, pc, dx, dy, equilateral, thin):
+    """guard's thin triangles among `ids` (sliver above `thin`) and their longest edges (edge k from
+    corner k to k + 1, the first of equal ones)."""
+    is_thin, longest = np.empty(len(ids), np.bool_), np.empty(len(ids), np.int64)
+    for x in range(len(ids)):
+        t = ids[x]
+        r0, c0, r1, c1, r2, c2 = pr[V[t, 0]], pc[V[t, 0]], pr[V[t, 1]], pc[V[t, 1]], pr[V[t, 2]], pc[V[t, 2]]
+        is_thin[x] = _sliver(r0, c0, r1, c1, r2, c2, dx, dy, equilateral) > thin
+        best, edge = -1.0, 0
+        for k, (ra, ca, rb, cb) in enumerate(((r0, c0, r1, c1), (r1, c1, r2, c2), (r2, c2, r0, c0))):
+            ex, ey = (cb - ca) * dx, (rb - ra) * dy
+            if ex * ex + ey * ey > best:
+                best, edge = ex * ex + ey * ey, k
+        longest[x] = edge
+    return is_thin, longest

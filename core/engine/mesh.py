@@ -121,14 +121,28 @@ class Mesh:
         live = self.live
         new_id = np.full(self.n_tri, -1, np.int32)
         new_id[live] = np.arange(len(live))
-        for name, *_ in self._fields():
-            a = getattr(self, name)
-            a[:len(live)] = a[live]
-        n = self.N[:len(live)]
-        n[...] = np.where(n >= 0, new_id[np.maximum(n, 0)], -1)
+        kernels = compiled.kernels()
+        if kernels is not None:  # every field, in _fields()'s order: one more would not match its arguments
+            kernels.compact(live.astype(np.int64), new_id, *(getattr(self, name) for name, *_ in self._fields()))
+        else:
+            for name, *_ in self._fields():
+                a = getattr(self, name)
+                a[:len(live)] = a[live]
+            n = self.N[:len(live)]
+            n[...] = np.where(n >= 0, new_id[np.maximum(n, 0)], -1)
         self.n_tri = len(live)
         self.live = np.arange(len(live))
         return new_id
+
+    def union(self, *ids):
+        """np.unique of the triangle ids in the arrays `ids` (each below n_tri): from a mask over the
+        slots where the ids are many, which costs less than sorting them (half as much at 25,000 in 1 M)."""
+        if sum(len(a) for a in ids) * 64 < self.n_tri:
+            return np.unique(np.concatenate(ids))
+        mask = np.zeros(self.n_tri, bool)
+        for a in ids:
+            mask[a] = True
+        return np.flatnonzero(mask)
 
     def slots(self, ids):
         """Scratch map from triangle id to position in `ids` (stale entries elsewhere)."""
@@ -272,11 +286,11 @@ class Mesh:
                 candidates = self.live  # capped passes go on while the cap leaves room
                 continue
             candidates, children = self.apply(plan)
-            candidates = np.union1d(candidates, waiting)
+            candidates = self.union(candidates, waiting)
             if self.flips:
                 # Once capped the level stops while failing: then no flip may raise an error.
                 changed = flip(self, children, tol, same_parent=not self.free, keep_failing=not cap)
-                candidates = np.union1d(candidates, changed)
+                candidates = self.union(candidates, changed)
             passes += 1
             created += int(N_CHILDREN[plan.kind].sum())
             if self.n_tri > len(self.live) * 5 // 4 + 4096:  # intermediate triangles pile up
@@ -368,7 +382,7 @@ class Mesh:
         dead = np.zeros(self.n_tri, bool)
         dead[ids[splitting]] = True
         self.live = np.concatenate([self.live[~dead[self.live]], child_ids])
-        return np.unique(np.concatenate([ids[~splitting], plain_nb, child_ids])), child_ids
+        return self.union(ids[~splitting], plain_nb, child_ids), child_ids
 
     def _link_children(self, ids, kind, rot, sig, EP, CP, base):
         """The numpy path of kernels.link_children: the children's corners, ancestor, code and

@@ -17,6 +17,7 @@ import threading
 import time
 import uuid
 
+from ..engine import compiled
 from ..errors import Cancelled, InputError
 from .pool import WorkerLost
 
@@ -203,6 +204,7 @@ def _on_dask_worker(fn, task, name):
     import distributed
 
     _adaptive_malloc()
+    compiled.one_thread()
     stop = distributed.Event(name)
     last = [0.0, False]
 

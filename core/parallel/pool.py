@@ -24,6 +24,7 @@ import threading
 import time
 from concurrent.futures.process import BrokenProcessPool
 
+from ..engine import compiled
 from ..errors import Cancelled, InputError, OutputError
 
 _POLL = 0.1  # seconds between looks at the tiles and at the caller's cancel
@@ -120,8 +121,7 @@ _stop = None  # in a worker process: the shared cancel flag
 def _start_worker(stop, parent):
     global _stop
     _stop = stop
-    # The workers are the run's parallelism: the engine's kernels measure on one thread each.
-    os.environ["NUMBA_NUM_THREADS"] = "1"
+    compiled.one_thread()
     # Ctrl-C reaches the whole process group: the caller answers it and sets the flag.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     threading.Thread(target=_exit_with, args=(parent,), daemon=True, name="aht-parent-watch").start()

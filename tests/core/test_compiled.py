@@ -6,13 +6,14 @@ import os
 import re
 import subprocess
 import sys
+import types
 
 import numpy as np
 import pytest
 from hypothesis import assume, given, settings, strategies as st
 
 from core import InputError, build_hierarchy, run
-from core.engine import compiled
+from core.engine import compiled, geometry, guard
 from core.pipeline import warm_engine_in_background
 from core.engine.raster_stats import Grid, _setup, triangle_stats
 
@@ -134,6 +135,33 @@ def test_triangle_stats_are_the_same_on_both_paths(kernels, case):
         assert np.array_equal(a, b), name
 
 
+@settings(max_examples=150, deadline=None)
+@given(st.integers(1, 60), st.integers(0, 2 ** 32 - 1),
+       st.sampled_from([(1.0, 1.0), (30.0, 30.0), (23.2, 30.9), (0.1, 7.0), (1e-3, 1e3)]))
+def test_slivers_and_longest_edges_are_the_same_on_both_paths(kernels, n, seed, spacing):
+    """geometry.sliver and guard's thin triangles and longest edges, bit for bit: on small grids,
+    so that collinear and repeated corners (inf, nan) and edges of equal length (ties) are common."""
+    rng = np.random.default_rng(seed)
+    size = int(rng.integers(2, 6))
+    pr, pc = rng.integers(0, size, 3 * n), rng.integers(0, size, 3 * n)
+    V = rng.permutation(3 * n).reshape(n, 3).astype(np.int32)
+    grid = Grid(np.zeros((size, size)), np.ones((size, size), bool), spacing)
+    mesh = types.SimpleNamespace(grid=grid, V=V, pr=pr, pc=pc)
+    ids = rng.permutation(n)[:int(rng.integers(0, n + 1))]
+    r, c = pr[V[ids]], pc[V[ids]]
+    with np.errstate(all="ignore"):
+        with compiled.running(None):
+            expected = geometry.sliver(grid, r, c), guard._thin_longest(mesh, ids)
+            nested = geometry.sliver(grid, r.reshape(-1, 1, 3), c.reshape(-1, 1, 3))
+        with compiled.running(kernels):
+            got = geometry.sliver(grid, r, c), guard._thin_longest(mesh, ids)
+            nested_got = geometry.sliver(grid, r.reshape(-1, 1, 3), c.reshape(-1, 1, 3))
+    np.testing.assert_array_equal(got[0], expected[0])  # nan where nan, bit for bit elsewhere
+    np.testing.assert_array_equal(nested_got, nested)
+    for a, b in zip(got[1], expected[1]):
+        assert np.array_equal(a, b)
+
+
 def test_one_large_triangle_sums_as_reduceat_does(kernels):
     """Above 8192 posts np.add.reduce sums in buffers and rounds otherwise: the kernel follows reduceat."""
     z, valid, spacing = window("N45E006.hgt", 0, 0, 700)
@@ -166,7 +194,7 @@ def chosen(env, code="print(compiled.describe())"):
 ON = f"{os.cpu_count()} threads" if (os.cpu_count() or 1) > 1 else "one thread"
 
 
-def test_the_kernels_measure_on_a_thread_per_core_and_on_one_in_a_pool_worker(kernels, tmp_path):
+def test_the_kernels_measure_on_a_thread_per_core_and_on_one_in_a_pool_or_dask_worker(kernels, tmp_path):
     said = chosen({}, "print(compiled.describe(), compiled.kernels().measure_posts.__name__)")
     if (os.cpu_count() or 1) > 1:
         assert re.fullmatch(rf"engine: numba \S+ kernels on {ON} \(cached in .*\) measure_posts", said), said
@@ -178,8 +206,15 @@ def test_the_kernels_measure_on_a_thread_per_core_and_on_one_in_a_pool_worker(ke
     code = ("from core.parallel.pool import run_tasks\nfrom path_of_worker import describe\n"
             "run_tasks(describe, [0, 1], workers=2, on_result=print)")
     said = chosen({"PYTHONPATH": f"{tmp_path}:{REPO}"}, code).splitlines()
-    assert len(said) == 2 and all(re.fullmatch(r"\('engine: numba \S+ kernels on one thread \(cached in .*\)', "
-                                               r"'measure_small'\)", line) for line in said), said
+    one = r"\('engine: numba \S+ kernels on one thread \(cached in .*\)', 'measure_small'\)"
+    assert len(said) == 2 and all(re.fullmatch(one, line) for line in said), said
+    # A Dask worker: the workers are the parallelism there too.
+    code = ("import distributed\nfrom core.parallel.pool import run_tasks\nfrom path_of_worker import describe\n"
+            "with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,\n"
+            "                              dashboard_address=None) as cluster:\n"
+            "    run_tasks(describe, [0, 1], scheduler=cluster.scheduler_address, on_result=print)")
+    said = chosen({"PYTHONPATH": f"{tmp_path}:{REPO}"}, code).splitlines()
+    assert len(said) == 2 and all(re.fullmatch(one, line) for line in said), said
     said = chosen({"NUMBA_THREADING_LAYER": "workqueue"}, "print(compiled.describe())")
     assert " kernels on one thread " in said, said  # numba's own layer: not for several threads (QGIS's)
 

@@ -216,6 +216,7 @@ def _warm_up(module, measure=None):
     module.region_errors(ids, err, arg, N, NE)
     module.sliver(pr[V], pc[V], 1.0, 1.0, 20.0)
     module.thin_longest(ids, V, pr, pc, 1.0, 1.0, 20.0, 2.0)
+    module.twice_area(ids, V, pr, pc)
     module.compact(ids, np.arange(2, dtype=np.int32), V.copy(), N.copy(), NE.copy(), err, arg, np.zeros(2),
                    *(np.zeros(2, t) for t in (np.int32, np.int32, np.int32, np.int8)))
     # The first triangle split at its centre into three, its neighbour across edge 2 unsplit.

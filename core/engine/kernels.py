@@ -499,3 +499,13 @@ def thin_longest(ids, V, pr, pc, dx, dy, equilateral, thin):
                 best, edge = ex * ex + ey * ey, k
         longest[x] = edge
     return is_thin, longest
+
+
+@jit
+def twice_area(ids, V, pr, pc):
+    """Mesh.twice_area: twice the area of the triangles `ids`, summed."""
+    total = 0
+    for t in ids:
+        r0, c0, r1, c1, r2, c2 = pr[V[t, 0]], pc[V[t, 0]], pr[V[t, 1]], pc[V[t, 1]], pr[V[t, 2]], pc[V[t, 2]]
+        total += (r1 - r0) * (c2 - c0) - (c1 - c0) * (r2 - r0)
+    return total

@@ -232,9 +232,13 @@ class Mesh:
         self.n_tri, self.n_points, self.live = state["n_tri"], state["n_points"], state["live"]
 
     def twice_area(self, ids):
+        """Twice the area of the triangles `ids`, summed: the progress bar's measure of the work left."""
+        kernels = compiled.kernels()
+        if kernels is not None:
+            return kernels.twice_area(np.asarray(ids, np.int64), self.V, self.pr, self.pc)
         V = self.V[ids]
         R, C = self.pr[V], self.pc[V]
-        return orient(R[:, 0], C[:, 0], R[:, 1], C[:, 1], R[:, 2], C[:, 2])
+        return int(orient(R[:, 0], C[:, 0], R[:, 1], C[:, 1], R[:, 2], C[:, 2]).sum())
 
     # -- one level -------------------------------------------------------------
     def refine(self, tol, cap, progress):
@@ -258,7 +262,7 @@ class Mesh:
             if budget is not None:
                 budget.keep((passes, created))
             candidates = self.failing(candidates, tol)
-            area = int(self.twice_area(candidates).sum())
+            area = self.twice_area(candidates)
             failing0 = failing0 or max(area, 1)
             done = max(done, 1.0 - area / failing0)
             progress(done)

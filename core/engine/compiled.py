@@ -217,10 +217,16 @@ def _warm_up(module, measure=None):
     module.sliver(pr[V], pc[V], 1.0, 1.0, 20.0)
     module.thin_longest(ids, V, pr, pc, 1.0, 1.0, 20.0, 2.0)
     module.twice_area(ids, V, pr, pc)
+    # The first triangle split on its first two edges (posts 4 and 13 of a 4 x 4 grid), its diagonal chosen.
+    from .geometry import EQUILATERAL
+    from .patterns import NONE, TWO_A, TWO_B, KERNEL_TABLES
+    module.choose_and_check(ids[:1], np.array([TWO_A], np.int8), np.zeros(1, np.int64), pr[V[:1]], pc[V[:1]],
+                            np.array([[4, 13, -1]]), np.array([-1]), np.zeros((1, 3), bool), 4, 1.0, 1.0, EQUILATERAL,
+                            KERNEL_TABLES[0], TWO_A, TWO_B, NONE)
     module.compact(ids, np.arange(2, dtype=np.int32), V.copy(), N.copy(), NE.copy(), err, arg, np.zeros(2),
                    *(np.zeros(2, t) for t in (np.int32, np.int32, np.int32, np.int8)))
     # The first triangle split at its centre into three, its neighbour across edge 2 unsplit.
-    from .patterns import CENTRE, KERNEL_TABLES, N_CHILDREN, SPLIT_CODE
+    from .patterns import CENTRE, N_CHILDREN, SPLIT_CODE
     V, N, NE = np.vstack([V, np.zeros((3, 3), np.int32)]), np.vstack([N, np.zeros((3, 3), np.int32)]), \
         np.vstack([NE, np.zeros((3, 3), np.int8)])
     module.link_children(ids[:1], np.array([CENTRE], np.int8), np.zeros(1, np.int64), np.zeros((1, 3), bool),

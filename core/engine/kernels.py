@@ -509,3 +509,53 @@ def twice_area(ids, V, pr, pc):
         r0, c0, r1, c1, r2, c2 = pr[V[t, 0]], pc[V[t, 0]], pr[V[t, 1]], pc[V[t, 1]], pr[V[t, 2]], pc[V[t, 2]]
         total += (r1 - r0) * (c2 - c0) - (c1 - c0) * (r2 - r0)
     return total
+
+
+@jit
+def _corners(x, rot, Rv, Cv, EA, centre_post, cols, XR, XC):
+    """planning._columns of row x: rows and cols of [v0, v1, v2, p0, p1, p2, c], rotated."""
+    for q in range(3):
+        col = (rot[x] + q) % 3
+        XR[q], XC[q] = Rv[x, col], Cv[x, col]
+        XR[3 + q], XC[3 + q] = EA[x, col] // cols, EA[x, col] % cols
+    XR[6], XC[6] = centre_post[x] // cols, centre_post[x] % cols
+
+
+@jit
+def _turns_over(tpl, XR, XC):
+    """Whether a child of the template (its rows of -1 past its children) is not counter-clockwise."""
+    for child in range(tpl.shape[0]):
+        a, b, d = tpl[child, 0], tpl[child, 1], tpl[child, 2]
+        if a < 0:
+            break
+        if (XR[b] - XR[a]) * (XC[d] - XC[a]) - (XC[b] - XC[a]) * (XR[d] - XR[a]) <= 0:
+            return True
+    return False
+
+
+@jit
+def choose_and_check(rows, kind, rot, Rv, Cv, EA, centre_post, bent, cols, dx, dy, equilateral, templates, two_a,
+                     two_b, none):
+    """planning._choose_and_check, row by row: the diagonal of each two-edge split of `rows` (the pair
+    of children of the smaller largest sliver, TWO_A on a tie; edits `kind`), and which rows have a
+    child turned over (neither diagonal works, or a bent edge turns one over)."""
+    bad = np.zeros(len(kind), np.bool_)
+    XR, XC = np.empty(7, np.int64), np.empty(7, np.int64)
+    for x in rows:
+        _corners(x, rot, Rv, Cv, EA, centre_post, cols, XR, XC)
+        if kind[x] == two_a or kind[x] == two_b:
+            score = np.empty(2)
+            for s, k in enumerate((two_a, two_b)):
+                score[s] = np.inf
+                if not _turns_over(templates[k], XR, XC):
+                    worst = -np.inf
+                    for child in range(3):
+                        a, b, d = templates[k, child, 0], templates[k, child, 1], templates[k, child, 2]
+                        worst = max(worst, _sliver(XR[a], XC[a], XR[b], XC[b], XR[d], XC[d], dx, dy, equilateral))
+                    score[s] = worst
+            kind[x] = two_b if score[1] < score[0] else two_a
+            if score[0] == np.inf and score[1] == np.inf:
+                bad[x] = True
+        if (bent[x, 0] or bent[x, 1] or bent[x, 2]) and kind[x] != none and _turns_over(templates[kind[x]], XR, XC):
+            bad[x] = True
+    return bad

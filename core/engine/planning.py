@@ -5,10 +5,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import compiled
 from . import guard
 from . import schedule
-from .geometry import distance_to_triangles, orient, sliver
-from .patterns import CENTRE, NONE, TEMPLATES, TWO_A, TWO_B, children, kinds, row_count, row_max
+from .geometry import EQUILATERAL, distance_to_triangles, orient, sliver
+from .patterns import CENTRE, KERNEL_TABLES, NONE, TEMPLATES, TWO_A, TWO_B, children, kinds, row_count, row_max
 
 
 @dataclass
@@ -148,6 +149,11 @@ def _use_centre(sig, sig_c, interior, E, centre_edge_rule):
 
 def _choose_and_check(grid, p, rows, bent):
     """Pick the diagonal of two-edge splits and flag rows whose children turn over."""
+    kernels = compiled.kernels()
+    if kernels is not None:
+        return kernels.choose_and_check(np.asarray(rows, np.int64), p.kind, p.rot, p.Rv, p.Cv, p.EA, p.centre_post,
+                                        bent, grid.cols, grid.dx, grid.dy, EQUILATERAL, KERNEL_TABLES[0], TWO_A,
+                                        TWO_B, NONE)
     kind = p.kind
     bad = np.zeros(len(kind), bool)
     two = rows[(kind[rows] == TWO_A) | (kind[rows] == TWO_B)]

@@ -13,7 +13,7 @@ import pytest
 from hypothesis import assume, given, settings, strategies as st
 
 from core import InputError, build_hierarchy, run
-from core.engine import compiled, geometry, guard
+from core.engine import compiled, geometry, guard, planning
 from core.pipeline import warm_engine_in_background
 from core.engine.raster_stats import Grid, _setup, triangle_stats
 
@@ -160,6 +160,30 @@ def test_slivers_and_longest_edges_are_the_same_on_both_paths(kernels, n, seed, 
     np.testing.assert_array_equal(nested_got, nested)
     for a, b in zip(got[1], expected[1]):
         assert np.array_equal(a, b)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.integers(1, 60), st.integers(0, 2 ** 32 - 1), st.sampled_from([(1.0, 1.0), (23.2, 30.9), (0.1, 7.0)]))
+def test_diagonals_and_turned_children_are_the_same_on_both_paths(kernels, n, seed, spacing):
+    """planning's choice of diagonal and its check for children turned over, on random corners,
+    split points and centres of a small grid (many collinear and turned-over children, many ties)."""
+    rng = np.random.default_rng(seed)
+    size = int(rng.integers(2, 7))
+    grid = Grid(np.zeros((size, size)), np.ones((size, size), bool), spacing)
+    plan = planning.Plan(ids=np.arange(n), Rv=rng.integers(0, size, (n, 3)), Cv=rng.integers(0, size, (n, 3)),
+                         EA=rng.integers(-1, size * size, (n, 3)), centre_post=rng.integers(-1, size * size, n),
+                         sig=np.zeros((n, 3), bool), kind=rng.integers(0, 7, n).astype(np.int8),
+                         rot=rng.integers(0, 3, n))
+    rows = np.flatnonzero(rng.random(n) < 0.8)
+    bent = rng.random((n, 3)) < 0.3
+    results = []
+    for path in (None, kernels):
+        p = dataclasses.replace(plan, kind=plan.kind.copy())
+        with compiled.running(path), np.errstate(all="ignore"):
+            results.append((planning._choose_and_check(grid, p, rows, bent), p.kind))
+    (bad, kind), (bad_got, kind_got) = results
+    assert bad_got.dtype == bad.dtype and np.array_equal(bad_got, bad)
+    assert kind_got.dtype == kind.dtype and np.array_equal(kind_got, kind)
 
 
 def test_one_large_triangle_sums_as_reduceat_does(kernels):

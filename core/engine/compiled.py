@@ -156,15 +156,6 @@ def _use_threads(numba, module):
     return 1
 
 
-def one_thread():
-    """In a worker process of a pool or of a Dask cluster, where the workers are the run's
-    parallelism: the kernels measure on one thread."""
-    os.environ["NUMBA_NUM_THREADS"] = "1"  # read when numba is imported
-    numba = sys.modules.get("numba")
-    if numba is not None:  # imported already (by an earlier task, or by another user of the worker)
-        numba.set_num_threads(1)  # for this thread, the task's
-
-
 @contextlib.contextmanager
 def running(module):
     """Run the kernels `module` (None: the numpy path) inside the block: for the tests, which

@@ -17,9 +17,8 @@ import threading
 import time
 import uuid
 
-from ..engine import compiled
 from ..errors import Cancelled, InputError
-from .pool import WorkerLost
+from .pool import WorkerLost, one_thread
 
 _POLL = 0.1  # seconds between looks at the tiles and at the caller's cancel
 _REMOTE_ASK = 0.5  # seconds between a cluster worker's looks at the cancel flag (a scheduler round trip)
@@ -204,7 +203,7 @@ def _on_dask_worker(fn, task, name):
     import distributed
 
     _adaptive_malloc()
-    compiled.one_thread()
+    one_thread()
     stop = distributed.Event(name)
     last = [0.0, False]
 

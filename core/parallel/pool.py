@@ -24,7 +24,6 @@ import threading
 import time
 from concurrent.futures.process import BrokenProcessPool
 
-from ..engine import compiled
 from ..errors import Cancelled, InputError, OutputError
 
 _POLL = 0.1  # seconds between looks at the tiles and at the caller's cancel
@@ -121,10 +120,19 @@ _stop = None  # in a worker process: the shared cancel flag
 def _start_worker(stop, parent):
     global _stop
     _stop = stop
-    compiled.one_thread()
+    one_thread()
     # Ctrl-C reaches the whole process group: the caller answers it and sets the flag.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     threading.Thread(target=_exit_with, args=(parent,), daemon=True, name="aht-parent-watch").start()
+
+
+def one_thread():
+    """In a worker process, of the pool or of a Dask cluster: the workers are the run's parallelism,
+    so the engine's kernels (core/engine/compiled.py) measure on one thread."""
+    os.environ["NUMBA_NUM_THREADS"] = "1"  # read when numba is imported
+    numba = sys.modules.get("numba")
+    if numba is not None:  # imported already (by an earlier task, or by another user of the worker)
+        numba.set_num_threads(1)  # for this thread, the task's
 
 
 def _exit_with(parent):

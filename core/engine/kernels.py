@@ -484,13 +484,19 @@ def sliver(r, c, dx, dy, equilateral):
 
 
 @jit
+def _triangle(t, V, pr, pc):
+    """Triangle t's corners: r0, c0, r1, c1, r2, c2."""
+    return pr[V[t, 0]], pc[V[t, 0]], pr[V[t, 1]], pc[V[t, 1]], pr[V[t, 2]], pc[V[t, 2]]
+
+
+@jit
 def thin_longest(ids, V, pr, pc, dx, dy, equilateral, thin):
     """guard's thin triangles among `ids` (sliver above `thin`) and their longest edges (edge k from
     corner k to k + 1, the first of equal ones)."""
     is_thin, longest = np.empty(len(ids), np.bool_), np.empty(len(ids), np.int64)
     for x in range(len(ids)):
         t = ids[x]
-        r0, c0, r1, c1, r2, c2 = pr[V[t, 0]], pc[V[t, 0]], pr[V[t, 1]], pc[V[t, 1]], pr[V[t, 2]], pc[V[t, 2]]
+        r0, c0, r1, c1, r2, c2 = _triangle(t, V, pr, pc)
         is_thin[x] = _sliver(r0, c0, r1, c1, r2, c2, dx, dy, equilateral) > thin
         best, edge = -1.0, 0
         for k, (ra, ca, rb, cb) in enumerate(((r0, c0, r1, c1), (r1, c1, r2, c2), (r2, c2, r0, c0))):
@@ -506,7 +512,7 @@ def twice_area(ids, V, pr, pc):
     """Mesh.twice_area: twice the area of the triangles `ids`, summed."""
     total = 0
     for t in ids:
-        r0, c0, r1, c1, r2, c2 = pr[V[t, 0]], pc[V[t, 0]], pr[V[t, 1]], pc[V[t, 1]], pr[V[t, 2]], pc[V[t, 2]]
+        r0, c0, r1, c1, r2, c2 = _triangle(t, V, pr, pc)
         total += (r1 - r0) * (c2 - c0) - (c1 - c0) * (r2 - r0)
     return total
 
@@ -534,6 +540,18 @@ def _turns_over(tpl, XR, XC):
 
 
 @jit
+def _diagonal_score(tpl, XR, XC, dx, dy, equilateral):
+    """The largest sliver of a two-edge template's three children; inf if one turns over."""
+    if _turns_over(tpl, XR, XC):
+        return np.inf
+    worst = -np.inf
+    for child in range(3):
+        a, b, d = tpl[child, 0], tpl[child, 1], tpl[child, 2]
+        worst = max(worst, _sliver(XR[a], XC[a], XR[b], XC[b], XR[d], XC[d], dx, dy, equilateral))
+    return worst
+
+
+@jit
 def choose_and_check(rows, kind, rot, Rv, Cv, EA, centre_post, bent, cols, dx, dy, equilateral, templates, two_a,
                      two_b, none):
     """planning._choose_and_check, row by row: the diagonal of each two-edge split of `rows` (the pair
@@ -544,17 +562,10 @@ def choose_and_check(rows, kind, rot, Rv, Cv, EA, centre_post, bent, cols, dx, d
     for x in rows:
         _corners(x, rot, Rv, Cv, EA, centre_post, cols, XR, XC)
         if kind[x] == two_a or kind[x] == two_b:
-            score = np.empty(2)
-            for s, k in enumerate((two_a, two_b)):
-                score[s] = np.inf
-                if not _turns_over(templates[k], XR, XC):
-                    worst = -np.inf
-                    for child in range(3):
-                        a, b, d = templates[k, child, 0], templates[k, child, 1], templates[k, child, 2]
-                        worst = max(worst, _sliver(XR[a], XC[a], XR[b], XC[b], XR[d], XC[d], dx, dy, equilateral))
-                    score[s] = worst
-            kind[x] = two_b if score[1] < score[0] else two_a
-            if score[0] == np.inf and score[1] == np.inf:
+            score_a = _diagonal_score(templates[two_a], XR, XC, dx, dy, equilateral)
+            score_b = _diagonal_score(templates[two_b], XR, XC, dx, dy, equilateral)
+            kind[x] = two_b if score_b < score_a else two_a
+            if score_a == np.inf and score_b == np.inf:
                 bad[x] = True
         if (bent[x, 0] or bent[x, 1] or bent[x, 2]) and kind[x] != none and _turns_over(templates[kind[x]], XR, XC):
             bad[x] = True
